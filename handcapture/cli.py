@@ -1,0 +1,87 @@
+"""The `handcapture` command line (CONTRACT.md): one parser for all three doors.
+
+    handcapture <command> ...
+    python -m handcapture <command> ...
+    blender --background --command handcapture <command> ...
+
+Exit status: 0 success, 2 bad input or usage (one line on stderr naming the file, frame, camera or
+key), 1 internal error, 130 cancelled.  Each command lives in ``handcapture/commands/<name>.py`` with
+``add_parser(subparsers)`` and ``run(args) -> int``; heavy imports happen inside ``run``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import os
+import sys
+from collections.abc import Sequence
+
+from . import __version__
+from .errors import Cancelled, InputError
+
+#: command name -> module under handcapture.commands (order = help order)
+COMMANDS: dict[str, str] = {
+    "poses": "poses",
+    "pose": "pose",
+    "subject": "subject",
+    "fit": "fit",
+    "calibrate": "calibrate",
+    "board": "board",
+    "synth": "synth",
+    "track": "track",
+    "bake": "bake",
+    "convert": "convert",
+    "demo": "demo",
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports usage errors as one line and exit status 2."""
+
+    def error(self, message: str) -> None:  # noqa: D401
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="handcapture", description="Hand motion capture after Lee & Kunii 1995.")
+    parser.add_argument("--version", action="version", version=f"handcapture {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for mod in COMMANDS.values():
+        try:
+            module = importlib.import_module(f".commands.{mod}", __package__)
+        except ModuleNotFoundError as e:  # a command whose optional part is not installed
+            if e.name and e.name.startswith(__package__ or "handcapture"):
+                continue
+            raise
+        module.add_parser(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+    if not getattr(args, "run", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args.run(args) or 0)
+    except InputError as e:
+        print(f"handcapture {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except (KeyboardInterrupt, Cancelled):
+        print(f"handcapture {args.command}: cancelled; no output was written", file=sys.stderr)
+        return 130
+    except Exception as e:  # an internal error: say so in one line unless debugging
+        if os.environ.get("HANDCAPTURE_DEBUG"):
+            raise
+        print(
+            f"handcapture {args.command}: internal error: {type(e).__name__}: {e} "
+            "(set HANDCAPTURE_DEBUG=1 for a traceback)",
+            file=sys.stderr,
+        )
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

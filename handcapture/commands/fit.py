@@ -1,0 +1,52 @@
+"""`handcapture fit`: 3-D characteristic points -> fitted hand per frame (a track file)."""
+
+from __future__ import annotations
+
+from .common import add_subject_args, load_subject, load_table
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "fit",
+        help="3-D characteristic points -> fitted hand, per frame",
+        description="Fit the constrained hand model to a points file (CONTRACT.md).",
+    )
+    p.add_argument("points", metavar="POINTS.json")
+    p.add_argument("--method", choices=("fast", "lee-kunii"), default="fast")
+    add_subject_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="TRACK.json")
+    p.set_defaults(run=run)
+
+
+def run(args) -> int:
+    import sys
+
+    from ..fit import fit_take
+    from ..io.atomic import check_writable
+    from ..io.files import read_points, track_dict, write_track
+
+    check_writable(args.output)
+    take = read_points(args.points)
+    subject, table = load_subject(args), load_table(args)
+    res = fit_take(subject, take.goals, method=args.method, table=table)
+    d = track_dict(
+        subject,
+        res.pose,
+        res.kin,
+        frames=take.frames,
+        fps=take.fps,
+        goals=res.goals,
+        status=res.status,
+        er=res.er,
+        extra=res.info,
+        meta={"method": args.method},
+    )
+    write_track(args.output, d)
+    n = len(take)
+    bad = sum(s != "ok" for s in res.status)
+    print(
+        f"fit: {n} frames in {res.seconds:.3f} s ({n / max(res.seconds, 1e-9):,.0f} frames/s), "
+        f"{bad} not ok; wrote {args.output}",
+        file=sys.stderr,
+    )
+    return 0
