@@ -41,6 +41,8 @@ def run(args) -> int:
     check_writable(args.output)
     subject, table = load_subject(args), load_table(args)
     fps, frames = args.fps, None
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames must be at least 1, got {args.frames}")
     if args.pose:
         if args.pose in poses.MOTIONS:
             pose = poses.motion(args.pose, args.frames or 30, subject, table)
@@ -56,9 +58,10 @@ def run(args) -> int:
         before = pose.angles.copy()
         pose.angles[:] = C.project(pose.angles, table, subject)
         moved = np.abs(pose.angles - before).max(axis=(1, 2))
-        if np.any(moved > 1e-9):
+        # track files keep 1e-4 deg, so a file this tool wrote moves by up to ~2e-4 (couplings)
+        if np.any(moved > 1e-3):
             print(
-                f"pose: {int((moved > 1e-9).sum())} of {len(pose)} frames were outside the constraints "
+                f"pose: {int((moved > 1e-3).sum())} of {len(pose)} frames were outside the constraints "
                 f"and were brought inside (largest change {moved.max():.3g} deg)",
                 file=sys.stderr,
             )

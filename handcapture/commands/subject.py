@@ -28,7 +28,7 @@ def _joints_from_json(path: str):
     from ..io.atomic import read_json
     from ..io.files import _vec3
 
-    data = read_json(path)
+    data = read_json(path, allow_nonfinite=True)  # a NaN is reported with its frame and joint
     frames = data.get("frames") if isinstance(data, dict) else None
     if not isinstance(frames, list) or not frames:
         raise InputError("missing 'frames' (a non-empty list)", path=path, where="frames")

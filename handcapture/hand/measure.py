@@ -57,7 +57,11 @@ def subject_from_joints(joints: np.ndarray, side: str = "right", where: str = "j
                 f"{d}: a segment is shorter than 1 mm ({lengths.round(2).tolist()})", where=where
             )
         seg[d] = (local[:, idx[0]].mean(axis=0), tuple(float(x) for x in lengths))
-    hl = float(np.linalg.norm(seg["middle"][0]) + sum(seg["middle"][1]))
+    # Buchholz's wrist -> middle-tip chain is 0.99 HL (0.073 + 0.373 + 0.544), not all of HL: divide
+    # by that fraction so that a subject_from_size hand measures back to its own HL (and splays).
+    ref = subject_from_size()
+    chain = float(np.linalg.norm(ref.digits["middle"].base) + sum(ref.digits["middle"].lengths))
+    hl = float(np.linalg.norm(seg["middle"][0]) + sum(seg["middle"][1])) * ref.length_mm / chain
     spread = float(seg["index"][0][0] - seg["little"][0][0])
     hb = spread / (0.252 + 0.402)  # Buchholz: index MP at +0.252 HB, little MP at -0.402 HB
     if hl <= 0 or hb <= 0:

@@ -244,13 +244,15 @@ def rotvec_from_matrix(m: np.ndarray) -> np.ndarray:
         (s > 1e-6)[..., None], w * (th / np.where(s > 1e-6, 2 * s, 1.0))[..., None], w / 2
     )
     near_pi = th > math.pi - 1e-3
-    if np.any(near_pi):  # axis from the symmetric part
-        sym = (m + np.eye(3)) / 2
+    if np.any(near_pi):  # axis from the symmetric part: (R + R^T)/2 - cos I = (1 - cos) n n^T
+        sym = (m + np.swapaxes(m, -1, -2)) / 2 - tr[..., None, None] * np.eye(3)
         diag = np.clip(np.diagonal(sym, axis1=-2, axis2=-1), 0, None)
-        axis = np.sqrt(diag)
         i = np.argmax(diag, axis=-1)
         col = np.take_along_axis(sym, i[..., None, None].repeat(3, -2), -1)[..., 0]
-        axis = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        nrm = np.linalg.norm(col, axis=-1, keepdims=True)  # 0 only away from pi (unused there)
+        axis = col / np.where(nrm > 0, nrm, 1.0)
+        # below pi the antisymmetric part w = 2 sin(th) n still gives the axis' sign
+        axis = np.where((np.sum(axis * w, axis=-1) < 0)[..., None], -axis, axis)
         out = np.where(near_pi[..., None], axis * th[..., None], out)
     return out
 

@@ -32,6 +32,10 @@ def check_writable(path: str | os.PathLike) -> Path:
     return p
 
 
+_UMASK = os.umask(0)
+os.umask(_UMASK)
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path in the target's folder; on success it replaces `path`."""
@@ -41,6 +45,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     )
     os.close(fd)
     tmp_path = Path(tmp)
+    os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual mode
     try:
         yield tmp_path
         os.replace(tmp_path, p)
@@ -75,7 +80,12 @@ def write_text(path: str | os.PathLike, text: str) -> None:
         tmp.write_text(text, encoding="utf-8")
 
 
-def read_json(path: str | os.PathLike) -> Any:
+def read_json(path: str | os.PathLike, *, allow_nonfinite: bool = False) -> Any:
+    """Parse a JSON file; errors are one-line InputErrors naming the file.
+
+    NaN/Infinity literals are rejected here unless `allow_nonfinite`: then they come through as
+    floats, for readers that check every number themselves and can name the frame and key.
+    """
     p = Path(path)
     try:
         raw = p.read_bytes()
@@ -86,7 +96,9 @@ def read_json(path: str | os.PathLike) -> Any:
     except OSError as e:
         raise InputError(f"cannot read ({e.strerror})", path=str(p)) from None
     try:
-        return json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
+        return json.loads(
+            raw.decode("utf-8"), parse_constant=float if allow_nonfinite else _reject_constant
+        )
     except UnicodeDecodeError:
         raise InputError("not UTF-8 text", path=str(p)) from None
     except json.JSONDecodeError as e:

@@ -99,7 +99,7 @@ class PointsTake:
 def read_points(path: str | Path) -> PointsTake:
     """Read a points file; unknown point names, bad numbers and duplicates are errors."""
     p = str(path)
-    data = read_json(path)
+    data = read_json(path, allow_nonfinite=True)  # a NaN is reported with its frame and point
     frames = _frames_list(data, p, POINTS_FORMAT)
     fps = _fps(data, p)
     nums, goals, conf = [], np.full((len(frames), 7, 3), np.nan), np.full((len(frames), 7), np.nan)
