@@ -1,0 +1,746 @@
+"""Marker detection in one camera image, and colour calibration of the glove (OpenCV + numpy).
+
+Lee & Kunii 1995 ("Markers"): the white glove's coloured patches are found by hue in HSV; the green
+wrist and the green middle tip are told apart by blob area.  Pipeline per image:
+
+1. Search on a downscaled copy (``scale``, default 2: 640x480 -> 320x240, area-averaged): HSV, then
+   per colour group a bit in one uint8 "class" image from three 256-entry lookup tables (hue,
+   saturation, value; the hue table encodes the CIRCULAR hue window, so red wraps around 0/360),
+   minus the skin box (glove.SkinRule).  The white glove fails every saturation gate.
+2. Per colour group: morphological opening (3x3 cross: removes isolated pixels and one-pixel lines)
+   and connected components, keeping blobs whose area fits the group's [min_area, max_area].
+3. Refinement at full resolution in a small window around each blob: the centroid is the
+   chroma-weighted first moment (intensity-weighted moments, with chroma as the intensity).
+   Chroma C = max(B,G,R) - min(B,G,R) is linear in a pixel's coverage by the patch when the patch
+   is blended with any grey (white glove, shadow, dark backdrop, motion blur), so the weights
+   w = clip((C - floor)/(C_core - floor), 0, 1) give sub-pixel centroids.  Under a colour cast the
+   window is first balanced so that its border (the local background) is grey.
+4. Per-candidate confidence in [0, 1] = colour (hue distance to the marker's centre, saturation above
+   the gate) x area plausibility (ramps up from min_area) x compactness (coverage area over the area
+   of the ellipse of the weighted second moments: 1 for a filled disc or ellipse).
+5. Shared colours (the paper's wrist/middle-tip rule): the largest blob is the first name (the
+   wrist), the next the second.  With fingertip patches seen in the same image as a size
+   reference, blobs no patch of the colour could be (clutter) are left out and the middle tip is
+   the smaller blob that best fits a tip's size; a lone blob is assigned only when its size is
+   clearly closer to one of the expected sizes.  When sizes do not decide, the markers are missing
+   (``Detections.notes`` says why, ``Detections.unassigned`` keeps the blobs): never a guess.
+
+Pixel coordinates: x right, y down, in px, origin at the CENTRE of the top-left pixel (OpenCV's and
+cv2.projectPoints' convention).  Areas are in px at full resolution.
+"""
+
+from __future__ import annotations
+
+import colorsys
+import dataclasses
+import functools
+import math
+from collections.abc import Mapping, Sequence
+from typing import NamedTuple
+
+import cv2
+import numpy as np
+
+from ..errors import InputError
+from .glove import Glove, MarkerSpec, SkinRule, default_glove, hue_distance
+
+# OpenCV HSV_FULL: hue 0-255 for 0-360 degrees; saturation and value 0-255.
+_H_DEG = 360.0 / 256.0
+_CROSS = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+_BOX3 = np.ones((3, 3), np.uint8)
+
+
+class Candidate(NamedTuple):
+    """One blob that may be a marker: sub-pixel centroid (x, y) px, coverage area px, confidence."""
+
+    x: float
+    y: float
+    area: float
+    confidence: float
+
+
+class Detections(dict):
+    """{marker name: [Candidate, ...] best first}; an empty list means not seen.
+
+    ``notes`` lists why a marker was withheld (e.g. a lone blob of a shared colour whose size did
+    not tell which marker it is); ``unassigned`` keeps such blobs ({"wrist/middle_tip": [...]}),
+    for a tracker that can tell them apart by other means (epipolar or temporal consistency).
+    """
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.notes: list[str] = []
+        self.unassigned: dict[str, list[Candidate]] = {}
+
+    def best(self, names: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """(xy (P, 2) px with NaN where missing, confidence (P,) 0 where missing) for `names`."""
+        xy = np.full((len(names), 2), np.nan)
+        conf = np.zeros(len(names))
+        for i, n in enumerate(names):
+            c = self.get(n)
+            if c:
+                xy[i] = (c[0].x, c[0].y)
+                conf[i] = c[0].confidence
+        return xy, conf
+
+
+@dataclasses.dataclass(frozen=True)
+class _Group:
+    names: tuple[str, ...]
+    specs: tuple[MarkerSpec, ...]
+    bit: int  # bit in its chunk's class image
+    chunk: int  # which class image (8 groups per uint8 image)
+    hue_centres: np.ndarray  # (M,) degrees, one per member
+    hue_tol: float  # search half-width around the nearest member centre, degrees
+    s_min: float
+    v_min: float
+    min_area: float
+    max_area: float
+    near_lut: np.ndarray  # (256,) uint8: 1 where a hue level is near the group (refinement gate)
+    member_lut: np.ndarray  # (256,) intp: the member whose hue centre is nearest to a hue level
+
+
+@dataclasses.dataclass(frozen=True)
+class _Compiled:
+    groups: tuple[_Group, ...]
+    luts: tuple[np.ndarray, ...]  # per chunk: (256, 1, 3) uint8 LUT for H, S, V channels
+    skin_lut: np.ndarray | None  # (256, 1, 3) uint8: 255 where H (ch 0) / S (ch 1) in the skin box
+
+
+def _group_gates(specs: Sequence[MarkerSpec]) -> tuple[np.ndarray, float, float, float]:
+    """Members' hue centres, the common hue half-width, and the loosest s/v gates of a group."""
+    centres = np.array([m.hue_deg for m in specs], dtype=float)
+    tol = max(m.hue_tol_deg for m in specs)
+    return centres, tol, min(m.s_min for m in specs), min(m.v_min for m in specs)
+
+
+@functools.lru_cache(maxsize=32)
+def _compile(glove: Glove) -> _Compiled:
+    levels = np.arange(256)
+    hue_deg = levels * _H_DEG
+    frac = levels / 255.0
+    groups = []
+    for gi, names in enumerate(glove.groups()):
+        specs = tuple(glove.marker(n) for n in names)
+        centres, tol, s_min, v_min = _group_gates(specs)
+        dh = hue_distance(hue_deg[:, None], centres[None, :])
+        # Refinement keeps the blob's anti-aliased and blurred edge, whose hue drifts a little.
+        near = (dh.min(axis=1) <= 1.5 * tol + 6.0).astype(np.uint8)
+        groups.append(
+            _Group(
+                names=names,
+                specs=specs,
+                bit=1 << (gi % 8),
+                chunk=gi // 8,
+                hue_centres=centres,
+                hue_tol=tol,
+                s_min=s_min,
+                v_min=v_min,
+                min_area=min(m.min_area for m in specs),
+                max_area=max(m.max_area for m in specs),
+                near_lut=near,
+                member_lut=dh.argmin(axis=1),
+            )
+        )
+    luts = []
+    for c in range((len(groups) + 7) // 8):
+        lut = np.zeros((256, 1, 3), np.uint8)
+        for g in groups:
+            if g.chunk != c:
+                continue
+            # Hue bit: circular distance to the nearest member's centre (wraps at 0/360).
+            dh = hue_distance(hue_deg[:, None], g.hue_centres[None, :]).min(axis=1)
+            lut[dh <= g.hue_tol, 0, 0] |= g.bit
+            lut[frac >= g.s_min - 1e-9, 0, 1] |= g.bit
+            lut[frac >= g.v_min - 1e-9, 0, 2] |= g.bit
+        luts.append(lut)
+    skin_lut = None
+    sk: SkinRule = glove.skin
+    if sk.enabled:
+        skin_lut = np.zeros((256, 1, 3), np.uint8)
+        centre = 0.5 * (sk.hue_lo_deg + sk.hue_hi_deg)
+        half = 0.5 * (sk.hue_hi_deg - sk.hue_lo_deg)
+        skin_lut[hue_distance(hue_deg, centre) <= half, 0, 0] = 255
+        skin_lut[frac < sk.s_max, 0, 1] = 255
+        skin_lut[:, 0, 2] = 255
+    return _Compiled(tuple(groups), tuple(luts), skin_lut)
+
+
+def _check_image(image_bgr: np.ndarray) -> None:
+    if (
+        not isinstance(image_bgr, np.ndarray)
+        or image_bgr.dtype != np.uint8
+        or image_bgr.ndim != 3
+        or image_bgr.shape[2] != 3
+    ):
+        shape = getattr(image_bgr, "shape", None)
+        dtype = getattr(image_bgr, "dtype", None)
+        raise InputError(f"expected an 8-bit BGR image (H, W, 3), got shape {shape} {dtype}")
+
+
+def _class_images(
+    hsv: np.ndarray, comp: _Compiled, mask_small: np.ndarray | None
+) -> list[np.ndarray]:
+    """Per chunk a uint8 image whose bit k is set where group k's colour gates pass."""
+    out = []
+    skin = None
+    if comp.skin_lut is not None:
+        sh, ss, _ = cv2.split(cv2.LUT(hsv, comp.skin_lut))
+        skin = cv2.bitwise_and(sh, ss)
+    for lut in comp.luts:
+        hb, sb, vb = cv2.split(cv2.LUT(hsv, lut))
+        bits = cv2.bitwise_and(cv2.bitwise_and(hb, sb), vb)
+        if skin is not None:
+            bits = cv2.bitwise_and(bits, cv2.bitwise_not(skin))
+        if mask_small is not None:
+            bits = cv2.bitwise_and(bits, mask_small)
+        out.append(bits)
+    return out
+
+
+def _refine(
+    image_bgr: np.ndarray,
+    labels: np.ndarray,
+    label: int,
+    box: tuple[int, int, int, int],
+    off: tuple[int, int],
+    small_shape: tuple[int, int],
+    scale: int,
+    g: _Group,
+) -> tuple[float, float, float, float, float, float, int] | None:
+    """Full-resolution chroma-weighted centroid of one blob.
+
+    labels: component labels of a crop of the search grid whose top-left is `off` (x, y); box: the
+    blob's (x, y, w, h) in that crop.  Returns (x, y, coverage area px, compactness 0-1, hue deg
+    and saturation 0-1 of the patch's colour, member index) or None.  Only pixels of the blob's
+    own (dilated) component and near the group's hue count, so touching blobs of other colours and
+    other blobs of the same colour are left out.
+    """
+    H, W = image_bgr.shape[:2]
+    hs, ws = small_shape
+    bx, by, bw, bh = box
+    # Window: the box grown by two search pixels; the blob's region is grown by one, so a ring of
+    # background (about one search pixel wide) surrounds it.
+    lx0, ly0 = max(bx - 2, 0), max(by - 2, 0)
+    lx1, ly1 = min(bx + bw + 2, labels.shape[1]), min(by + bh + 2, labels.shape[0])
+    region = (labels[ly0:ly1, lx0:lx1] == label).view(np.uint8)
+    region = cv2.dilate(region, _BOX3)
+    sx0, sy0, sx1, sy1 = lx0 + off[0], ly0 + off[1], lx1 + off[0], ly1 + off[1]
+    x0, y0 = sx0 * scale, sy0 * scale
+    x1 = W if sx1 == ws else sx1 * scale
+    y1 = H if sy1 == hs else sy1 * scale
+    crop = image_bgr[y0:y1, x0:x1]
+    fh, fw = crop.shape[:2]
+    if region.shape != (fh, fw):
+        region = cv2.resize(region, (fw, fh), interpolation=cv2.INTER_NEAREST)
+    hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV_FULL)
+    h8 = hsv[..., 0]
+    # Only pixels near the group's hue count: a touching patch of another colour is left out.
+    ok = (region != 0) & (g.near_lut[h8] != 0)
+    # Coverage by the patch from chroma (max - min of B, G, R): a pixel a * M + (1 - a) * G of the
+    # patch colour M and a grey G of any brightness (the white glove, its shadows, a dark backdrop,
+    # the blur of them) has chroma a * chroma(M), so chroma-weighted centroids are sub-pixel and
+    # unbiased by blur.  Under a colour cast the glove is not grey: then balance the window first,
+    # so that the median of its border (the local background) is grey.
+    ring = np.concatenate([crop[0], crop[-1], crop[1:-1, 0], crop[1:-1, -1]])
+    B = np.maximum(np.partition(ring, ring.shape[0] // 2, axis=0)[ring.shape[0] // 2], 1)
+    B = B.astype(np.float32)
+    if float(B.max() - B.min()) > 6.0:
+        bal = cv2.multiply(crop, tuple(float(x) for x in np.clip(B.mean() / B, 0.5, 2.0)) + (0.0,))
+        chroma = cv2.subtract(
+            cv2.max(cv2.max(bal[..., 0], bal[..., 1]), bal[..., 2]),
+            cv2.min(cv2.min(bal[..., 0], bal[..., 1]), bal[..., 2]),
+        )
+    else:
+        # S * V / 255 = max - min: OpenCV's HSV already holds the chroma of a grey-balanced window.
+        chroma = cv2.multiply(hsv[..., 1], hsv[..., 2], scale=1 / 255.0)
+    c_ok = chroma[ok]
+    if c_ok.size == 0:
+        return None
+    k = int(0.9 * (c_ok.size - 1))
+    c_core = float(np.partition(c_ok, k)[k])
+    floor = max(10.0, 0.15 * c_core)
+    if c_core <= floor + 5.0:
+        return None
+    # w = clip((chroma - floor) / (c_core - floor), 0, 1) on the blob's pixels.
+    w = cv2.subtract(chroma.astype(np.float32), floor)
+    w *= np.float32(1.0 / (c_core - floor))
+    np.clip(w, 0.0, 1.0, out=w)
+    w *= ok
+    wx = w.sum(axis=0, dtype=np.float64)
+    wy = w.sum(axis=1, dtype=np.float64)
+    sw = float(wx.sum())
+    if sw <= 0:
+        return None
+    xs = np.arange(x0, x1, dtype=np.float64)
+    ys = np.arange(y0, y1, dtype=np.float64)
+    mx = float(wx @ xs) / sw
+    my = float(wy @ ys) / sw
+    dx, dy = xs - mx, ys - my
+    cxx = float(wx @ (dx * dx)) / sw + 1e-9
+    cyy = float(wy @ (dy * dy)) / sw + 1e-9
+    cxy = float(dy @ (w @ dx.astype(np.float32))) / sw
+    det = max(cxx * cyy - cxy * cxy, 1e-12)
+    # A filled ellipse of area A has sqrt(det(cov)) = A / (4 pi).
+    compact = min(1.0, sw / (4.0 * math.pi * math.sqrt(det)))
+    # The patch's own colour M (its core pixels, as seen) gives its hue and saturation.
+    core = ok & (chroma >= 0.85 * c_core)
+    M = cv2.mean(crop, mask=core.view(np.uint8))
+    h_core, s_core, _v = colorsys.rgb_to_hsv(M[2] / 255.0, M[1] / 255.0, M[0] / 255.0)
+    mi = 0
+    if len(g.specs) > 1:
+        mi = int(np.bincount(g.member_lut[h8[core]], minlength=len(g.specs)).argmax())
+    return mx, my, sw, compact, h_core * 360.0, s_core, mi
+
+
+def _confidence(spec: MarkerSpec, area: float, compact: float, hue: float, s_core: float) -> float:
+    d = float(hue_distance(hue, spec.hue_deg))
+    c_hue = max(0.0, 1.0 - (d / max(spec.hue_tol_deg, 1e-6)) ** 2)
+    c_sat = min(1.0, max(0.0, 0.5 + (s_core - spec.s_min) / 0.4))
+    if area < spec.min_area or area > spec.max_area:
+        return 0.0
+    c_area = min(1.0, math.log(max(area, 1e-9) / max(spec.min_area, 1e-9) + 1.0) / math.log(5.0))
+    c_comp = min(1.0, max(0.0, (compact - 0.2) / 0.6))
+    return c_hue * c_sat * c_area * c_comp
+
+
+def detect(
+    image_bgr: np.ndarray,
+    glove: Glove | None = None,
+    *,
+    mask: np.ndarray | None = None,
+    scale: int = 2,
+    max_candidates: int = 3,
+) -> Detections:
+    """Find the glove's markers in one image.
+
+    image_bgr: (H, W, 3) uint8, OpenCV channel order.  glove: default_glove() if None.
+    mask: optional (H, W) array; markers are searched only where it is non-zero.
+    scale: search on an image downscaled by this integer factor (refinement is at full resolution);
+      markers should be at least ~3*scale px across.  max_candidates: per marker.
+    Returns {name: [Candidate(x, y, area, confidence), ...] best first} for every marker of the glove
+    (an empty list when not seen); x, y in px (origin at the centre of the top-left pixel), area in
+    px (coverage-weighted), confidence 0-1.  Also ``.notes`` (why markers were withheld) and
+    ``.unassigned`` (blobs of a shared colour whose identity sizes could not tell).
+    Bad image -> InputError.
+    """
+    _check_image(image_bgr)
+    glove = glove or default_glove()
+    comp = _compile(glove)
+    H, W = image_bgr.shape[:2]
+    scale = max(1, int(scale))
+    if scale > 1 and min(H, W) >= 8 * scale:
+        small = cv2.resize(image_bgr, (W // scale, H // scale), interpolation=cv2.INTER_AREA)
+    else:
+        scale, small = 1, image_bgr
+    hsv = cv2.cvtColor(small, cv2.COLOR_BGR2HSV_FULL)
+    mask_small = None
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.shape[:2] != (H, W):
+            raise InputError(f"mask shape {m.shape} does not match the image ({H}, {W})")
+        m = (m != 0).astype(np.uint8) * np.uint8(255)
+        mask_small = cv2.resize(
+            m, (small.shape[1], small.shape[0]), interpolation=cv2.INTER_NEAREST
+        )
+    classes = _class_images(hsv, comp, mask_small)
+    area_px = float(scale * scale)
+
+    out = Detections({n: [] for n in glove.names})
+    per_group: list[list[tuple[Candidate, int]]] = []
+    for g in comp.groups:
+        binimg = cv2.bitwise_and(classes[g.chunk], g.bit)
+        binimg = cv2.morphologyEx(binimg, cv2.MORPH_OPEN, _CROSS)
+        found: list[tuple[Candidate, int]] = []
+        # Label only the part of the grid where this colour occurs (usually a few small patches).
+        rx, ry, rw, rh = cv2.boundingRect(binimg)
+        if rw > 0 and rh > 0:
+            # One spare pixel around, so each blob's refinement window can grow past its box.
+            rx1, ry1 = min(rx + rw + 1, binimg.shape[1]), min(ry + rh + 1, binimg.shape[0])
+            rx, ry = max(rx - 1, 0), max(ry - 1, 0)
+            sub = binimg[ry:ry1, rx:rx1]
+            n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+                sub, 8, cv2.CV_32S, cv2.CCL_SPAGHETTI
+            )
+            areas = stats[1:, cv2.CC_STAT_AREA].astype(float) * area_px
+            keep = np.nonzero((areas >= 0.25 * g.min_area) & (areas <= 2.0 * g.max_area))[0]
+            keep = keep[np.argsort(-areas[keep], kind="stable")][: len(g.names) + max_candidates]
+            for k in keep:
+                lab = int(k) + 1
+                st = stats[lab]
+                box = (int(st[0]), int(st[1]), int(st[2]), int(st[3]))
+                r = _refine(image_bgr, labels, lab, box, (rx, ry), hsv.shape[:2], scale, g)
+                if r is None:
+                    continue
+                x, y, area, compact, hue, s_core, mi = r
+                conf = _confidence(g.specs[mi], area, compact, hue, s_core)
+                if conf > 0.0:
+                    found.append((Candidate(x, y, area, conf), mi))
+        per_group.append(found)
+
+    # Single-colour markers first: their areas are the reference for shared-colour decisions.
+    for g, found in zip(comp.groups, per_group):
+        if len(g.names) == 1:
+            found.sort(key=lambda t: (-t[0].confidence, -t[0].area))
+            out[g.names[0]] = [c for c, _ in found[:max_candidates]]
+    ref = _reference_area(out, glove)
+    for g, found in zip(comp.groups, per_group):
+        if len(g.names) > 1:
+            _assign_shared(g, [c for c, _ in found], ref, glove, out, max_candidates)
+    return out
+
+
+def _reference_area(out: Mapping[str, list[Candidate]], glove: Glove) -> float | None:
+    """Median area of a fingertip-sized patch, from the single-colour markers seen (px)."""
+    vals = []
+    for n, cands in out.items():
+        if cands and glove.shared_rule(n) is None:
+            vals.append(cands[0].area / glove.marker(n).area_scale)
+    return float(np.median(vals)) if vals else None
+
+
+#: How far (a factor on area, either way) a patch may look from its expected size relative to the
+#: fingertip patches seen in the same image: perspective (the wrist and the tips lie at different
+#: depths) and foreshortening of the flat wrist patch.
+SIZE_BAND = 3.0
+
+
+def _assign_shared(
+    g: _Group,
+    cands: list[Candidate],
+    ref: float | None,
+    glove: Glove,
+    out: Detections,
+    max_candidates: int,
+) -> None:
+    """The paper's area rule for markers of one colour: the largest blob is the first name.
+
+    With a reference size (the single-colour patches seen, `ref` px for a fingertip patch), blobs
+    too large or too small to be any of the group's patches (background clutter) are left out
+    first; then the first name takes the largest blob that fits it, and each next name the smaller
+    blob that best fits its expected size.  Blobs whose sizes do not tell them apart (ranks within
+    a factor sqrt(ambiguity), two blobs that fit a name alike, or a lone blob near the geometric
+    middle of the expected sizes) are withheld: those markers are missing and the blobs go to
+    ``out.unassigned[group]``.
+    """
+    rule = glove.shared_rule(g.names[0])
+    amb = rule.ambiguity if rule else 1.5
+    label = "/".join(g.names)
+    # Specks cannot out-rank a real patch: rank only plausible candidates.
+    cands = sorted((c for c in cands if c.confidence >= 0.2), key=lambda c: -c.area)
+    n = len(g.names)
+    expected = [s.area_scale for s in g.specs]  # SharedColour lists the largest patch first
+
+    def fits(c: Candidate, i: int) -> bool:
+        return ref is None or abs(math.log(c.area / (ref * expected[i]))) <= math.log(SIZE_BAND)
+
+    plaus = [c for c in cands if any(fits(c, i) for i in range(n))]
+    if not plaus:
+        return
+
+    def withhold(why: str) -> None:
+        out.notes.append(f"{label}: {why}: reported missing")
+        out.unassigned[label] = plaus[: n + max_candidates]
+        for nm in g.names:
+            out[nm] = []
+
+    if len(plaus) >= n:
+        if ref is None:
+            # The paper's rule as it stands: rank by area.
+            top = plaus[:n]
+            for a, b in zip(top, top[1:]):
+                if a.area < b.area * math.sqrt(amb):
+                    withhold(f"blobs of {a.area:.0f} and {b.area:.0f} px are too alike in size")
+                    return
+            for name, c in zip(g.names, top):
+                out[name] = [c, *plaus[n : n + max(0, max_candidates - 1)]]
+            return
+        # With a reference size: the first name takes the largest blob that fits it (the rank
+        # rule); each next name the blob, smaller than the previous, that best fits its size.
+        remaining = list(plaus)
+        prev_area = math.inf
+        for i, name in enumerate(g.names):
+            fit = [c for c in remaining if c.area < prev_area and fits(c, i)]
+            if not fit:
+                out[name] = []
+                continue
+            # A poor blob (ragged, off-colour) does not compete with a good one.
+            top_conf = max(c.confidence for c in fit)
+            fit = [c for c in fit if c.confidence >= 0.5 * top_conf]
+            if i == 0:
+                fit.sort(key=lambda c: -c.area)
+                clear = len(fit) < 2 or fit[0].area >= fit[1].area * math.sqrt(amb)
+            else:
+                fit.sort(key=lambda c: abs(math.log(c.area / (ref * expected[i]))))
+                clear = len(fit) < 2 or (
+                    abs(math.log(fit[1].area / (ref * expected[i])))
+                    - abs(math.log(fit[0].area / (ref * expected[i])))
+                    >= math.log(amb)
+                )
+            if not clear:
+                out.notes.append(
+                    f"{name}: blobs of {fit[0].area:.0f} and {fit[1].area:.0f} px fit it alike: "
+                    "reported missing"
+                )
+                out.unassigned.setdefault(label, []).extend(fit[:2])
+                out[name] = []
+                continue
+            c = fit[0]
+            remaining.remove(c)
+            prev_area = c.area
+            out[name] = [c, *fit[1:max_candidates]]
+        return
+    # Fewer blobs than markers: decide each blob by its size relative to a fingertip patch.
+    if ref is None:
+        withhold(f"{len(plaus)} blob(s) and no other marker to compare sizes with")
+        return
+    log_e = np.log(np.array(expected, dtype=float))
+    assigned: dict[str, Candidate] = {}
+    for c in plaus:
+        rel = math.log(c.area / ref)
+        order = np.argsort(np.abs(log_e - rel))
+        best, second = int(order[0]), int(order[1])
+        # Clear of the geometric middle towards the runner-up by the ambiguity factor.
+        mid = 0.5 * (log_e[best] + log_e[second])
+        clear = (rel - mid) * (log_e[best] - mid) > 0 and abs(rel - mid) >= math.log(amb)
+        name = g.names[best]
+        if not clear or name in assigned:
+            withhold(
+                f"a blob of {c.area:.0f} px (a fingertip patch here: {ref:.0f} px) is ambiguous"
+            )
+            return
+        assigned[name] = c
+    for name, c in assigned.items():
+        out[name] = [c]
+
+
+# ---------------------------------------------------------------------------------------------
+# Colour calibration
+
+
+@dataclasses.dataclass
+class CalibrationReport:
+    """What `calibrate_colours` learned: per marker a one-line note; markers not found."""
+
+    notes: dict[str, str]
+    missing: list[str]
+
+
+def _relaxed(glove: Glove) -> Glove:
+    """Wider hue windows and lower gates, to find markers under an unknown colour cast."""
+    ms = [
+        dataclasses.replace(
+            m,
+            hue_tol_deg=min(40.0, m.hue_tol_deg * 1.75),
+            s_min=m.s_min * 0.75,
+            v_min=m.v_min * 0.6,
+        )
+        for m in glove.markers
+    ]
+    return dataclasses.replace(glove, markers=tuple(ms))
+
+
+def _sample_blob(
+    image_bgr: np.ndarray, hint: tuple[float, float], radius: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(hue deg, s 0-1, v 0-1) of the core pixels of the coloured blob at or nearest `hint`, and
+    the (N, 3) HSV of the window's background pixels."""
+    H, W = image_bgr.shape[:2]
+    x, y = float(hint[0]), float(hint[1])
+    if not (math.isfinite(x) and math.isfinite(y)) or not (
+        -0.5 <= x < W - 0.5 and -0.5 <= y < H - 0.5
+    ):
+        return None
+    xi, yi = int(round(x)), int(round(y))
+    x0, y0 = max(xi - radius, 0), max(yi - radius, 0)
+    x1, y1 = min(xi + radius + 1, W), min(yi + radius + 1, H)
+    crop = image_bgr[y0:y1, x0:x1]
+    hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV_FULL)
+    # The patch is what differs from the local background (the glove, however tinted by the
+    # light): distance in BGR from the median colour of the window's border.
+    f = crop.astype(np.float32)
+    ring = np.concatenate([f[0], f[-1], f[:, 0], f[:, -1]])
+    bg = np.median(ring, axis=0)
+    dist = np.sqrt(((f - bg) ** 2).sum(axis=2))
+    dmax = float(np.percentile(dist, 99.5))
+    if dmax < 30.0:  # nothing stands out near the hint
+        return None
+    strong = (dist >= 0.5 * dmax).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(strong, connectivity=8)
+    if n <= 1:
+        return None
+    hx, hy = xi - x0, yi - y0
+    lab = int(labels[hy, hx])
+    if lab == 0:
+        # Nearest component (by its pixels' distance to the hint), ignoring specks.
+        ys, xs = np.nonzero(labels > 0)
+        d2 = (xs - hx) ** 2 + (ys - hy) ** 2
+        order = np.argsort(d2)
+        lab = 0
+        for i in order:
+            cand = int(labels[ys[i], xs[i]])
+            if stats[cand, cv2.CC_STAT_AREA] >= 3:
+                lab = cand
+                break
+        if lab == 0:
+            return None
+    sel = labels == lab
+    core = sel & (dist >= 0.7 * float(np.percentile(dist[sel], 90)))
+    if core.sum() < 3:
+        core = sel
+    hue = hsv[..., 0][core].astype(float) * _H_DEG
+    s = hsv[..., 1][core].astype(float) / 255.0
+    v = hsv[..., 2][core].astype(float) / 255.0
+    # The background around it (not the blob, not its blurred edge): what the gates must reject.
+    far = ~cv2.dilate(sel.view(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    bg_hsv = hsv[far].astype(float) * np.array([_H_DEG, 1 / 255.0, 1 / 255.0])
+    return hue, s, v, bg_hsv
+
+
+def _learn(spec: MarkerSpec, hue: np.ndarray, s: np.ndarray, v: np.ndarray) -> MarkerSpec:
+    rad = np.deg2rad(hue)
+    centre = math.degrees(math.atan2(np.sin(rad).mean(), np.cos(rad).mean())) % 360.0
+    spread = hue_distance(hue, centre)
+    # Half-width: the bulk of the sample plus a margin for noise and lighting changes over the take.
+    tol = float(np.clip(max(np.percentile(spread, 98), 2.5 * spread.std()) + 8.0, 8.0, 40.0))
+    s_med, v_med = float(np.median(s)), float(np.median(v))
+    return dataclasses.replace(
+        spec,
+        hue_deg=round(centre, 2),
+        hue_tol_deg=round(tol, 2),
+        s_min=round(float(np.clip(0.55 * s_med, 0.12, 0.8)), 3),
+        v_min=round(float(np.clip(0.45 * v_med, 0.05, 0.8)), 3),
+    )
+
+
+def _separate(glove: Glove, gap: float = 4.0) -> Glove:
+    """Shrink hue windows of different colour groups so that they do not overlap (gap degrees)."""
+    groups = glove.groups()
+    specs = {m.name: m for m in glove.markers}
+    for _ in range(3):
+        changed = False
+        for i, ga in enumerate(groups):
+            for gb in groups[i + 1 :]:
+                for a in ga:
+                    for b in gb:
+                        ma, mb = specs[a], specs[b]
+                        d = float(hue_distance(ma.hue_deg, mb.hue_deg))
+                        room = d - gap
+                        if ma.hue_tol_deg + mb.hue_tol_deg <= room:
+                            continue
+                        # Shrink the windows in proportion (a learned window keeps its share).
+                        k = max(room, 2.0) / (ma.hue_tol_deg + mb.hue_tol_deg)
+                        specs[a] = dataclasses.replace(ma, hue_tol_deg=round(ma.hue_tol_deg * k, 2))
+                        specs[b] = dataclasses.replace(mb, hue_tol_deg=round(mb.hue_tol_deg * k, 2))
+                        changed = True
+        if not changed:
+            break
+    return dataclasses.replace(glove, markers=tuple(specs[m.name] for m in glove.markers))
+
+
+def calibrate_colours_report(
+    image_bgr: np.ndarray,
+    glove: Glove | None = None,
+    hints: Mapping[str, tuple[float, float]] | None = None,
+    *,
+    radius: int = 30,
+) -> tuple[Glove, CalibrationReport]:
+    """Learn each marker's hue centre and tolerance and its S/V gates from one sample frame.
+
+    image_bgr: (H, W, 3) uint8.  glove: the starting glove (default_glove() if None).
+    hints: rough (x, y) px of markers in the image; without hints, the markers are first found with
+      relaxed gates of `glove`.  Each marker is sampled from the saturated blob at (or nearest) its
+      hint, within `radius` px.  Markers of a shared colour get one common gate.  A marker named in
+      `hints` that has no coloured blob near its hint -> InputError naming it.
+    Returns the calibrated glove (rgb display colours unchanged) and a report.
+    """
+    _check_image(image_bgr)
+    glove = glove or default_glove()
+    if hints is None:
+        dets = detect(image_bgr, _relaxed(glove))
+        hints = {n: (c[0].x, c[0].y) for n, c in dets.items() if c}
+        given = False
+    else:
+        given = True
+        for n in hints:
+            if n not in glove.names:
+                raise InputError(f"unknown marker {n!r} (glove has {', '.join(glove.names)})")
+    notes: dict[str, str] = {}
+    missing: list[str] = []
+    samples: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    backgrounds: list[np.ndarray] = []
+    for n in glove.names:
+        if n not in hints:
+            missing.append(n)
+            continue
+        smp = _sample_blob(image_bgr, hints[n], radius)
+        if smp is None:
+            if given:
+                x, y = hints[n]
+                raise InputError(
+                    f"no coloured blob within {radius} px of ({x:.0f}, {y:.0f})",
+                    where=f"marker {n}",
+                )
+            missing.append(n)
+            continue
+        samples[n] = smp[:3]
+        backgrounds.append(smp[3])
+    # Shared colours: one gate from the members' pooled samples.
+    for sh in glove.shared:
+        got = [samples[n] for n in sh.markers if n in samples]
+        if got:
+            pooled = tuple(np.concatenate([g[i] for g in got]) for i in range(3))
+            for n in sh.markers:
+                if n not in samples:
+                    missing.remove(n)
+                    notes[n] = "gate shared with " + "/".join(m for m in sh.markers if m != n)
+                samples[n] = pooled  # type: ignore[assignment]
+    new = glove
+    for n, (hue, s, v) in samples.items():
+        spec = _learn(glove.marker(n), hue, s, v)
+        new = new.replace_marker(spec)
+        notes.setdefault(
+            n,
+            f"hue {spec.hue_deg:.1f} +/- {spec.hue_tol_deg:.1f} deg, s >= {spec.s_min:.2f}, "
+            f"v >= {spec.v_min:.2f} (from {hue.size} px)",
+        )
+    new = _separate(new)
+    # The background near the markers (the glove in this light) must fail every gate: raise a
+    # marker's saturation gate above it when its hue window lets the background in.
+    bg = np.concatenate(backgrounds) if backgrounds else np.zeros((0, 3))
+    for n, (_hue, s, _v) in samples.items():
+        spec = new.marker(n)
+        leak = spec.contains(bg[:, 0], bg[:, 1], bg[:, 2]) & ~new.skin.contains(bg[:, 0], bg[:, 1])
+        if bg.shape[0] and leak.mean() > 0.005:
+            s_bg = float(np.percentile(bg[leak, 1], 99)) + 0.04
+            s_lo = float(np.percentile(s, 5))
+            if s_bg < s_lo:
+                new = new.replace_marker(dataclasses.replace(spec, s_min=round(s_bg, 3)))
+                notes[n] += f"; s >= {s_bg:.2f} to reject the background"
+            else:
+                notes[n] += "; WARNING: the background near it has the same colour"
+    # Skin box: if a marker's own pixels would be rejected as skin, narrow (or drop) the box.
+    skin = new.skin
+    if skin.enabled:
+        for n, (hue, s, _v) in samples.items():
+            frac = float(skin.contains(hue, s).mean())
+            if frac > 0.02:
+                s_lo = float(np.percentile(s, 2))
+                if s_lo - 0.05 >= 0.3:
+                    skin = dataclasses.replace(skin, s_max=round(s_lo - 0.05, 3))
+                    notes[n] += f"; skin box narrowed to s < {skin.s_max:.2f}"
+                else:
+                    skin = dataclasses.replace(skin, enabled=False)
+                    notes[n] += "; its colour overlaps skin: skin rejection disabled"
+                    break
+        new = dataclasses.replace(new, skin=skin)
+    return new, CalibrationReport(notes=notes, missing=missing)
+
+
+def calibrate_colours(
+    image_bgr: np.ndarray,
+    glove: Glove | None = None,
+    hints: Mapping[str, tuple[float, float]] | None = None,
+) -> Glove:
+    """`calibrate_colours_report` without the report: the glove for this lighting and camera."""
+    return calibrate_colours_report(image_bgr, glove, hints)[0]
