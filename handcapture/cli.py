@@ -33,6 +33,7 @@ COMMANDS: dict[str, str] = {
     "bake": "bake",
     "convert": "convert",
     "demo": "demo",
+    "package": "package",
 }
 
 

@@ -1,0 +1,326 @@
+"""`handcapture convert`: `track` then `bake` in one go, with a JSON report of the run.
+
+    handcapture convert --calib CALIB.toml NAME=SOURCE ... [--glove G] [--subject S] -o OUT.blend
+                        [--track T.json] [--points P.json] [--export OUT.fbx|.bvh|.glb ...]
+                        [--report R.json] [--force]
+    handcapture convert --batch TAKES_DIR [--calib CALIB.toml] -o OUT_DIR [--export fbx ...]
+                        [--workers N]
+
+The flags are the union of `track`'s and `bake`'s (CONTRACT.md); `-o` is the .blend (for a batch,
+the output folder).  The track and points files default to OUT.track.json / OUT.points.json (with --track
+T.json: T.points.json) and the report to OUT.report.json, next to the .blend.  Every output is checked before any work and written
+atomically; existing files are replaced only with --force.  Needs bpy for the bake (the bpy module
+in .venv, or Blender itself through ``blender -b -c handcapture convert ...``).
+
+The batch form converts each sub-folder of TAKES_DIR (handcapture/batch.py describes the layout) in
+its own process, --workers at a time (default: the machine's cores); a take that fails is reported
+and skipped, and the exit status is then 2.
+"""
+
+from __future__ import annotations
+
+from .common import add_subject_args
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "convert",
+        help="track then bake in one go (also --batch over a folder of takes)",
+        description="Track a take and bake it onto a new hand rig in one go, with a JSON report "
+        "(frames, markers found, ER distribution, time per stage).",
+    )
+    p.add_argument(
+        "sources",
+        nargs="*",
+        metavar="NAME=SOURCE",
+        help="one per camera: its name in the calibration and its frames (image folder, video, "
+        "or sbs:PATH)",
+    )
+    p.add_argument(
+        "--calib", metavar="CALIB.toml", help="camera calibration (anipose TOML, YAML/XML)"
+    )
+    p.add_argument("--glove", metavar="GLOVE.toml", help="glove colours (default: the paper's)")
+    add_subject_args(p)
+    p.add_argument(
+        "-o", "--output", required=True, metavar="OUT.blend", help="the .blend (batch: a folder)"
+    )
+    p.add_argument("--fps", type=float, help="frames per second (default: the video's, else 30)")
+    p.add_argument(
+        "--max-reprojection",
+        type=float,
+        default=3.0,
+        metavar="PX",
+        help="drop a 3-D point whose reprojection error exceeds PX (default 3)",
+    )
+    p.add_argument("--track", metavar="TRACK.json", help="track file (default OUT.track.json)")
+    p.add_argument("--points", metavar="POINTS.json", help="points file (default OUT.points.json)")
+    p.add_argument(
+        "--export",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="also export OUT.fbx, OUT.bvh, OUT.glb or OUT.csv (repeatable; batch: fbx, bvh, "
+        "glb or csv)",
+    )
+    p.add_argument("--report", metavar="REPORT.json", help="run report (default OUT.report.json)")
+    p.add_argument("--force", action="store_true", help="replace existing outputs")
+    b = p.add_argument_group("batch")
+    b.add_argument("--batch", metavar="TAKES_DIR", help="convert every take folder inside")
+    b.add_argument("--workers", type=int, metavar="N", help="takes at a time (default: cores)")
+    b.add_argument("--timeout", type=float, metavar="S", help="give up on a take after S seconds")
+    p.set_defaults(run=run)
+
+
+def parse_sources(items: list[str]) -> dict[str, str]:
+    from ..errors import InputError
+
+    out: dict[str, str] = {}
+    for it in items:
+        name, sep, spec = it.partition("=")
+        if not sep or not name or not spec:
+            raise InputError(f"camera source {it!r}: expected NAME=SOURCE")
+        if name in out:
+            raise InputError(f"camera {name!r} given twice")
+        out[name] = spec
+    return out
+
+
+def _suffixed(out, suffix: str):
+    from pathlib import Path
+
+    p = Path(out)
+    return p.with_name((p.stem if p.suffix.lower() == ".blend" else p.name) + suffix)
+
+
+def run(args) -> int:
+    if args.batch:
+        return _run_batch(args)
+    return _run_one(args)
+
+
+def _run_batch(args) -> int:
+    import sys
+
+    from .. import batch
+    from ..errors import InputError
+
+    if args.sources:
+        raise InputError("--batch takes its cameras from the take folders; drop NAME=SOURCE")
+    if args.track or args.points or args.report:
+        raise InputError("--batch names each take's outputs itself; drop --track/--points/--report")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers must be at least 1, got {args.workers}")
+    extra = []
+    if args.side:
+        extra += ["--side", args.side]
+    if args.dip_ratio is not None:
+        extra += ["--dip-ratio", str(args.dip_ratio)]
+    if args.fps is not None:
+        extra += ["--fps", str(args.fps)]
+    extra += ["--max-reprojection", str(args.max_reprojection)]
+    summary = batch.run_batch(
+        args.batch,
+        args.output,
+        calib=args.calib,
+        glove=args.glove,
+        subject=args.subject,
+        exports=args.export,
+        workers=args.workers,
+        force=args.force,
+        extra_args=extra,
+        timeout=args.timeout,
+    )
+    for line in batch.summary_lines(summary):
+        print(line, file=sys.stderr)
+    return 2 if summary["failed"] else 0
+
+
+def _run_one(args) -> int:
+    import sys
+    import time
+    from pathlib import Path
+
+    from .. import batch
+    from ..errors import InputError
+    from ..io.atomic import check_writable, write_json
+
+    t_all = time.perf_counter()
+    if not args.calib:
+        raise InputError("--calib CALIB.toml is required (or --batch TAKES_DIR)")
+    sources = parse_sources(args.sources)
+    if not sources:
+        raise InputError("no camera sources: give NAME=SOURCE for each camera")
+    out = Path(args.output)
+    if out.suffix.lower() != ".blend":
+        raise InputError("-o must name a .blend file", path=str(out))
+    track = Path(args.track) if args.track else _suffixed(out, ".track.json")
+    points = (
+        Path(args.points)
+        if args.points
+        else batch.default_points_path(track)
+        if args.track
+        else _suffixed(out, ".points.json")
+    )
+    report = Path(args.report) if args.report else _suffixed(out, ".report.json")
+    exports = [Path(e) for e in args.export]
+    outputs = [out, track, points, report, *exports]
+    seen: set = set()
+    for p in outputs:
+        check_writable(p)
+        key = p.resolve()
+        if key in seen:
+            raise InputError("named twice as an output", path=str(p))
+        seen.add(key)
+        if p.exists() and not args.force:
+            raise InputError("exists (give --force to replace it)", path=str(p))
+    bake = _bake_step(exports)  # fails here, before tracking, without bpy or on a bad export
+
+    job = batch.TrackJob(
+        calib=Path(args.calib),
+        sources=sources,
+        track_out=track,
+        points_out=points,
+        glove=Path(args.glove) if args.glove else None,
+        subject=Path(args.subject) if args.subject else None,
+        side=args.side,
+        dip_ratio=args.dip_ratio,
+        fps=args.fps,
+        max_reprojection=args.max_reprojection,
+    )
+    t_startup = time.perf_counter() - t_all  # imports (bpy) and checks
+    t0 = time.perf_counter()
+    track_dict, stats = batch.track_take(job, progress=_progress_lines("track"))
+    t_track = time.perf_counter() - t0
+    print(
+        f"convert: tracked {len(track_dict['frames'])} frames in {t_track:.2f} s", file=sys.stderr
+    )
+
+    t0 = time.perf_counter()
+    bake_seconds = bake(track, out, args)
+    t_bake = time.perf_counter() - t0
+
+    summary = batch.take_summary(track_dict)
+    rep = {
+        "format": batch.REPORT_FORMAT,
+        "command": "convert",
+        "inputs": {
+            "calib": str(job.calib),
+            "sources": dict(sources),
+            "glove": str(job.glove) if job.glove else None,
+            "subject": str(job.subject) if job.subject else None,
+        },
+        "outputs": {
+            "blend": str(out),
+            "track": str(track),
+            "points": str(points),
+            "exports": [str(e) for e in exports],
+        },
+        "take": summary,
+        "seconds": {
+            "startup": round(t_startup, 4),
+            "track": round(t_track, 4),
+            "track_stages": {k: round(stats[k], 4) for k in _STAGE_KEYS if k in stats},
+            "bake": round(t_bake, 4),
+            "bake_stages": {k: round(v, 4) for k, v in bake_seconds.items()},
+            "total": round(time.perf_counter() - t_all, 4),
+        },
+        "track_stats": {k: v for k, v in stats.items() if k not in _STAGE_KEYS},
+        "versions": batch.versions(),
+    }
+    write_json(report, rep)
+    er_m = summary["er"].get("median")
+    found = summary["markers_found"]["fraction"]
+    print(
+        f"convert: {summary['frames']} frames ({summary['status']['ok']} ok, "
+        f"{summary['status']['predicted']} predicted, {summary['status']['failed']} failed), "
+        f"markers found {100 * (found or 0):.1f} %, median ER "
+        f"{'-' if er_m is None else f'{er_m:.3g}'}; wrote {out} and {report} "
+        f"in {rep['seconds']['total']:.2f} s",
+        file=sys.stderr,
+    )
+    return 0
+
+
+#: run_track's seconds per stage (vision.track.STAGES) and the writing of the two files.
+_STAGE_KEYS = ("decode", "detect", "triangulate", "fit", "write")
+
+
+def _progress_lines(label: str):
+    """A progress(done, total) callback printing about every 10 % to stderr."""
+    import sys
+
+    last = [-1]
+
+    def progress(done: int, total: int) -> None:
+        if total <= 0:
+            return
+        tenth = 10 * done // total
+        if tenth != last[0]:
+            last[0] = tenth
+            print(f"{label}: {done}/{total} ({100 * done // total}%)", file=sys.stderr, flush=True)
+
+    return progress
+
+
+def _bake_step(exports):
+    """The bake stage, checked before any work: (track, blend, args) -> seconds per stage.
+
+    Needs bpy.  Does what `bake` does (commands/bake.py): a new scene with the rig and the take's
+    action, every output written to a temporary file and renamed only when all succeeded.
+    """
+    from ..errors import InputError
+
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        raise InputError(
+            "the bake stage needs Blender: install the bpy module (pip install bpy==5.0.1) or run "
+            "`blender --background --command handcapture convert ...` with the extension enabled"
+        ) from None
+    from ..blender import export as X
+    from ..blender import keying as K
+    from ..blender import scene as S
+    from ..io.atomic import atomic_path
+    from ..io.files import read_track
+    from .bake import _exit_cleanly_after_gltf, _subject
+
+    targets = [X.check_export_path(e) for e in exports]  # unknown suffix, unwritable -> InputError
+
+    def bake(track, out, args) -> dict[str, float]:
+        import contextlib
+        import sys
+        import time
+
+        t = {}
+        t0 = time.perf_counter()
+        take = read_track(track)
+        subject = _subject(argparse_ns(args, track), take)
+        S.reset_scene()  # the .blend holds this take only: rig (+ display) + action
+        t["read"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        obj, action, notes = K.bake(take, subject, name=out.stem, dip_ratio=args.dip_ratio)
+        t["rig_and_keys"] = time.perf_counter() - t0
+        for n in notes:
+            print(f"convert: note: {n}", file=sys.stderr)
+        with contextlib.ExitStack() as stack:  # all outputs, or none
+            for p, fmt in targets:
+                t0 = time.perf_counter()
+                tmp = stack.enter_context(atomic_path(p, suffix=p.suffix))
+                X.write(tmp, fmt, obj, take)
+                t[f"export_{p.suffix.lower().lstrip('.')}"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            tmp = stack.enter_context(atomic_path(out, suffix=".blend"))
+            S.write_blend(tmp)
+            t["save_blend"] = time.perf_counter() - t0
+        if any(fmt == "glb" for _p, fmt in targets):
+            _exit_cleanly_after_gltf()  # bpy 4.2 as a module faults at exit after a glTF export
+        return t
+
+    return bake
+
+
+def argparse_ns(args, track):
+    """`bake`'s view of convert's arguments (its subject rules read args.track for messages)."""
+    import argparse
+
+    return argparse.Namespace(**{**vars(args), "track": str(track)})
