@@ -1,0 +1,160 @@
+"""`handcapture bake`: a track file -> a keyed hand rig in a new .blend (needs bpy).
+
+    handcapture bake TRACK.json -o OUT.blend [--export OUT.fbx|.bvh|.glb|.json|.csv ...]
+                     [--subject FILE] [--force]
+
+The new file holds the hand rig built from the subject (bone lengths = the subject's segments, limits
+= the constraint table), its skinned glove mesh, and the take as a new action.  Every output is
+written atomically and only once everything has succeeded; an existing .blend is never overwritten
+without --force.
+"""
+
+from __future__ import annotations
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "bake",
+        help="a track file -> keyed Blender armature (needs bpy)",
+        description="Build the hand rig for the track's subject, key the track onto it as a new "
+        "action and save a .blend; optionally export FBX, BVH, GLB (Blender's exporters), the "
+        "track file (.json) and the paper's Figure 11 parameters (.csv).  Needs Blender's Python "
+        "module bpy (pip install bpy, or run inside Blender: blender --background --command "
+        "handcapture bake ...).",
+    )
+    p.add_argument("track", metavar="TRACK.json")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.blend")
+    p.add_argument(
+        "--export",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="also write FILE (.fbx, .bvh, .glb, .json or .csv); repeatable",
+    )
+    p.add_argument(
+        "--subject",
+        metavar="FILE",
+        help="subject TOML of the fit (default: the track's subject, by its length and breadth)",
+    )
+    p.add_argument("--side", choices=("right", "left"), help="hand side (overrides the subject's)")
+    p.add_argument(
+        "--dip-ratio",
+        type=float,
+        metavar="R",
+        help="constraint 2 in the rig: DIP = R x PIP (default: the take's own ratio when one "
+        "explains every frame, else the constraint table's)",
+    )
+    p.add_argument("--name", metavar="ACTION", help="action name (default: the track file's stem)")
+    p.add_argument("--no-mesh", action="store_true", help="the armature only, no glove mesh")
+    p.add_argument("--force", action="store_true", help="overwrite existing output files")
+    p.set_defaults(run=run)
+
+
+def _subject(args, take):
+    """--subject FILE (and --side), else the track's own subject summary."""
+
+    from ..errors import InputError
+    from ..hand.model import subject_from_size
+    from .common import load_subject
+
+    if getattr(args, "subject", None):
+        return load_subject(args)
+    s = take.subject if isinstance(take.subject, dict) else {}
+    side = args.side or s.get("side", "right")
+    if side not in ("right", "left"):
+        raise InputError(f"subject side must be right or left, got {side!r}", path=args.track)
+    hl, hb = s.get("length_mm", 189.0), s.get("breadth_mm", 84.0)
+    ok = all(
+        isinstance(v, int | float) and not isinstance(v, bool) and 0 < v < 1e4 for v in (hl, hb)
+    )
+    if not ok:
+        raise InputError("subject length_mm/breadth_mm must be positive mm", path=args.track)
+    return subject_from_size(float(hl), float(hb), side)
+
+
+def run(args) -> int:
+    import contextlib
+    import sys
+    from pathlib import Path
+
+    from ..errors import InputError
+    from ..io.atomic import atomic_path
+    from ..io.files import read_track
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".blend":
+        raise InputError("expected a .blend file name", path=str(out))
+    try:
+        import bpy  # noqa: F401
+    except ImportError:
+        raise InputError(
+            "bake needs Blender's Python module bpy, which is not installed here: "
+            "pip install bpy==5.0.1 (Python 3.11), or run inside Blender: "
+            "blender --background --command handcapture bake ..."
+        ) from None
+    from ..blender import export as E
+    from ..blender import keying as K
+    from ..blender import scene as S
+
+    # Every output is checked before any work (unwritable, unknown format, would clobber).
+    S.check_new_file(out, args.force)
+    targets = []
+    seen = {out.resolve()}
+    for e in args.export:
+        p, fmt = E.check_export_path(e)
+        S.check_new_file(p, args.force)
+        if p.resolve() in seen:
+            raise InputError("named twice among the outputs", path=str(p))
+        seen.add(p.resolve())
+        targets.append((p, fmt))
+
+    take = read_track(args.track)
+    subject = _subject(args, take)
+    ratio = getattr(args, "dip_ratio", None)
+    if ratio is not None and not (0 <= ratio <= 1.5):
+        raise InputError(f"--dip-ratio must be between 0 and 1.5, got {ratio}")
+
+    S.reset_scene()  # the new file's content: rig (+ mesh) + action only
+    name = args.name or Path(args.track).name.removesuffix(".json").removesuffix(".track")
+    obj, action, notes = K.bake(take, subject, name=name, dip_ratio=ratio, display=not args.no_mesh)
+    for n in notes:
+        print(f"bake: note: {n}", file=sys.stderr)
+    # All outputs go to temporary files first; they replace their targets only when all succeeded.
+    with contextlib.ExitStack() as stack:
+        for p, fmt in targets:
+            tmp = stack.enter_context(atomic_path(p, suffix=p.suffix))
+            E.write(tmp, fmt, obj, take)
+        tmp = stack.enter_context(atomic_path(out, suffix=".blend"))
+        S.write_blend(tmp)
+    if any(fmt == "glb" for _p, fmt in targets):
+        _exit_cleanly_after_gltf()
+    n = len(take.frames)
+    bad = sum(s != "ok" for s in take.status)
+    extra = f"; exported {', '.join(str(p) for p, _ in targets)}" if targets else ""
+    print(
+        f"bake: {n} frames at {take.fps:g} fps ({bad} predicted/failed) as action "
+        f"{action.name!r} on {obj.name!r}; wrote {out}{extra}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _exit_cleanly_after_gltf() -> None:
+    """bpy < 5.0 as a Python module faults (4.2) or hangs (4.5) at interpreter exit after a glTF
+    export (../shared/design/BLENDER.md): once every output is written, end the process at exit
+    with the success status instead.  Not inside Blender itself, which exits on its own."""
+    import atexit
+    import os
+    import sys
+
+    import bpy
+
+    if tuple(bpy.app.version) >= (5, 0, 0) or bpy.app.binary_path:
+        return
+
+    def _exit() -> None:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
+
+    atexit.register(_exit)  # after bpy's own handlers were registered, so it runs before them
