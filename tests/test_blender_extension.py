@@ -242,6 +242,13 @@ def test_glove_colours_from_current_frame(empty_scene, take_dir, tmp_path):
     glove = tomllib.loads((tmp_path / "glove.toml").read_text())
     assert "frame 3" in (tmp_path / "glove.toml").read_text()
     assert {"wrist", "thumb_tip", "little_mp"} <= set(glove["markers"])
+    # the learnt glove reads back and keeps each marker's own hue family
+    from handcapture.vision.glove import default_glove, read_glove
+
+    learnt = {m.name: m for m in read_glove(tmp_path / "glove.toml").markers}
+    for spec in default_glove().markers:
+        d = abs((learnt[spec.name].hue_deg - spec.hue_deg + 180) % 360 - 180)
+        assert d < 20, (spec.name, learnt[spec.name].hue_deg, spec.hue_deg)
     empty_scene.frame_set(99)
     s.glove_out = str(tmp_path / "glove2.toml")
     with pytest.raises(RuntimeError) as e:

@@ -11,6 +11,7 @@ import pytest
 from handcapture.errors import InputError
 from handcapture.hand.model import POINT_NAMES
 from handcapture.vision.glove import (
+    HUE_TOL_RANGE,
     Glove,
     MarkerSpec,
     default_glove,
@@ -18,6 +19,7 @@ from handcapture.vision.glove import (
     hue_distance,
     hue_of_rgb,
     read_glove,
+    rgb_of_hue,
     write_glove,
 )
 from handcapture.vision.markers import calibrate_colours, calibrate_colours_report, detect
@@ -324,6 +326,76 @@ def test_calibration_hint_far_from_any_colour_is_input_error():
         calibrate_colours(img, GLOVE, hints={"ring_tip": (5, 5)})
     with pytest.raises(InputError, match="unknown marker"):
         calibrate_colours(img, GLOVE, hints={"ring": truth["ring_tip"]})
+
+
+def test_calibration_without_hints_on_a_rendered_frame(tmp_path):
+    # A frame of `handcapture synth`: the markers sit on a bright white glove in front of a dim
+    # backdrop (not on a flat grey as in `scene`), so the glove, not the patch, is what differs
+    # most from the window's border.  Each learnt hue must stay the marker's own.
+    from handcapture.vision.synth import render_take
+
+    take = render_take("pose:open", frames=1, seed=0)
+    visible = take.visible_mask()
+    assert visible.all()  # the open hand shows every marker to both cameras
+    for c, cam in enumerate(take.camera_names):
+        img = take.images[cam][0]
+        g, rep = calibrate_colours_report(img, GLOVE)
+        assert rep.missing == [], rep.notes
+        for m in g.markers:
+            assert hue_distance(m.hue_deg, GLOVE.marker(m.name).hue_deg) < 20, (cam, m)
+            assert HUE_TOL_RANGE[0] <= m.hue_tol_deg <= HUE_TOL_RANGE[1], (cam, m)
+        xy, conf = detect(img, g).best(POINT_NAMES)
+        err = np.hypot(*(xy - take.pixels[c, 0]).T)
+        assert (err < 1.0).all() and (conf > 0.5).all(), (cam, err, conf)
+        # Written as a glove file and read back: the same glove.
+        p = tmp_path / f"{cam}.toml"
+        write_glove(p, g, comment=f"learnt from {cam}")
+        assert read_glove(p) == g
+
+
+def test_calibration_without_hints_never_gives_one_marker_anothers_colour():
+    # Under the warm cast the magenta ring tip looks 334 deg: nearer the red thumb's hue (0) than
+    # its own (300).  With the thumb hidden that blob is the best relaxed candidate of both: which
+    # marker it is cannot be told, so neither learns it; both keep their colours, reported.
+    rng = np.random.default_rng(11)
+    img, truth = scene(rng, skip=("thumb_tip",))
+    img = _cast(img)
+    g, rep = calibrate_colours_report(img, GLOVE)
+    assert rep.missing == ["thumb_tip", "ring_tip"]
+    for n in rep.missing:
+        assert g.marker(n) == GLOVE.marker(n) and "kept" in rep.notes[n]
+    found = {n: xy for n, xy in truth.items() if n != "ring_tip"}
+    assert max(_err(detect(img, g), found).values()) < 0.3
+    # Two colours that come within a few degrees of each other: one of them jumped, and keeps its
+    # colour (here a red drawn at 25 deg and a yellow at 35 deg, both in their relaxed windows).
+    near = GLOVE.replace_marker(dataclasses.replace(GLOVE.marker("thumb_tip"), rgb=rgb_of_hue(25)))
+    near = near.replace_marker(dataclasses.replace(near.marker("little_mp"), rgb=rgb_of_hue(35)))
+    img, truth = scene(np.random.default_rng(3), glove=near)
+    g, rep = calibrate_colours_report(img, GLOVE)
+    assert len({"thumb_tip", "little_mp"} & set(rep.missing)) == 1
+    assert hue_distance(g.marker("thumb_tip").hue_deg, g.marker("little_mp").hue_deg) > 20
+
+
+def test_calibrated_windows_stay_readable_and_write_glove_refuses_what_read_glove_rejects(
+    tmp_path,
+):
+    rng = np.random.default_rng(17)
+    img, truth = scene(rng)
+    # The thumb hinted on the ring tip by mistake, next to the ring's wide (40 deg) window: the two
+    # windows cannot be kept apart, but each stays in the range a glove file holds.
+    start = GLOVE.replace_marker(dataclasses.replace(GLOVE.marker("ring_tip"), hue_tol_deg=40.0))
+    g = calibrate_colours(img, start, hints={"thumb_tip": truth["ring_tip"]})
+    assert hue_distance(g.marker("thumb_tip").hue_deg, g.marker("ring_tip").hue_deg) < 1
+    assert all(HUE_TOL_RANGE[0] <= m.hue_tol_deg <= HUE_TOL_RANGE[1] for m in g.markers)
+    p = tmp_path / "g.toml"
+    write_glove(p, g)
+    assert read_glove(p) == g
+    # A glove the reader would reject is not written.
+    bad = GLOVE.replace_marker(dataclasses.replace(GLOVE.marker("index_tip"), hue_tol_deg=0.05))
+    q = tmp_path / "bad.toml"
+    with pytest.raises(InputError, match=r"markers\.index_tip\.hue_tol_deg") as e:
+        write_glove(q, bad)
+    assert str(q) in str(e.value) and not q.exists()
 
 
 # ---------------------------------------------------------------------------------------------

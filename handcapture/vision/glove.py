@@ -65,6 +65,9 @@ from ..errors import InputError
 from ..hand.model import POINT_NAMES
 
 GLOVE_FORMAT = "handcapture.glove/1"
+#: The hue half-widths a glove file may hold, degrees (`read_glove` rejects others; calibration
+#: clamps its learnt windows to this range).
+HUE_TOL_RANGE = (0.5, 90.0)
 _NAME_RE = re.compile(r"^[a-z][a-z0-9_]{0,39}$")
 
 
@@ -312,7 +315,7 @@ def _marker_from(
         kw["rgb"] = (v[0], v[1], v[2])
     ranges = {
         "hue_deg": (-360.0, 720.0),
-        "hue_tol_deg": (0.5, 90.0),
+        "hue_tol_deg": HUE_TOL_RANGE,
         "s_min": (0.0, 1.0),
         "v_min": (0.0, 1.0),
         "min_area": (0.0, 1e8),
@@ -504,10 +507,21 @@ def glove_toml(glove: Glove, comment: str = "") -> str:
 
 
 def write_glove(path: str | Path, glove: Glove, comment: str = "") -> None:
-    """Write the glove as TOML, atomically."""
+    """Write the glove as TOML, atomically.
+
+    The text is read back (as `read_glove` would) before anything is written: a glove that could
+    not be read back (a value out of range, a bad name) -> InputError naming the key; no file.
+    """
     from ..io.atomic import write_text
 
-    write_text(path, glove_toml(glove, comment))
+    text = glove_toml(glove, comment)
+    try:
+        glove_from_dict(tomllib.loads(text), str(path))
+    except InputError as e:
+        raise InputError(f"{e} (not written: the file could not be read back)") from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"not written: not valid TOML ({e})", path=str(path)) from None
+    write_text(path, text)
 
 
 def as_glove(glove: Glove | str | Path | None) -> Glove:

@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from .glove import Glove, MarkerSpec, SkinRule, default_glove, hue_distance
+from .glove import HUE_TOL_RANGE, Glove, MarkerSpec, SkinRule, default_glove, hue_distance
 
 # OpenCV HSV_FULL: hue 0-255 for 0-360 degrees; saturation and value 0-255.
 _H_DEG = 360.0 / 256.0
@@ -520,7 +520,8 @@ def _assign_shared(
 
 @dataclasses.dataclass
 class CalibrationReport:
-    """What `calibrate_colours` learned: per marker a one-line note; markers not found."""
+    """What `calibrate_colours` learned: per marker a one-line note; markers not found (or whose
+    learnt colour was refused), which keep their spec from the starting glove."""
 
     notes: dict[str, str]
     missing: list[str]
@@ -540,11 +541,28 @@ def _relaxed(glove: Glove) -> Glove:
     return dataclasses.replace(glove, markers=tuple(ms))
 
 
+#: Without hints, a learnt hue centre may lie this far (degrees) outside the relaxed search window
+#: it was found in; farther is another colour's blob, not this marker seen under a cast.
+_HUE_DRIFT_MARGIN = 5.0
+#: Without hints, two colour groups whose learnt hue centres are closer than this (degrees) cannot
+#: both be right: learnt windows are >= 8 deg wide (`_learn`) plus the 4 deg gap of `_separate`.
+_MIN_HUE_SEPARATION = 12.0
+#: A sampled patch is one colour: hues within this (degrees) of the hue next to the hint.
+_ONE_COLOUR_DEG = 20.0
+
+
 def _sample_blob(
-    image_bgr: np.ndarray, hint: tuple[float, float], radius: int
-) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    image_bgr: np.ndarray,
+    hint: tuple[float, float],
+    radius: int,
+    hue_window: tuple[float, float] | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
     """(hue deg, s 0-1, v 0-1) of the core pixels of the coloured blob at or nearest `hint`, and
-    the (N, 3) HSV of the window's background pixels."""
+    the (N, 3) HSV of the window's background pixels.
+
+    hue_window: (centre, half-width) degrees: only pixels of hues in it can be the blob (so the
+    blob of another colour next to it is never sampled).  None: any hue (the user's hint decides).
+    """
     H, W = image_bgr.shape[:2]
     x, y = float(hint[0]), float(hint[1])
     if not (math.isfinite(x) and math.isfinite(y)) or not (
@@ -556,16 +574,25 @@ def _sample_blob(
     x1, y1 = min(xi + radius + 1, W), min(yi + radius + 1, H)
     crop = image_bgr[y0:y1, x0:x1]
     hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV_FULL)
-    # The patch is what differs from the local background (the glove, however tinted by the
-    # light): distance in BGR from the median colour of the window's border.
+    # The patch is what is COLOURED among the local neutrals (the white glove, a grey backdrop,
+    # however tinted by the light): chroma max - min of B, G, R after balancing the window so that
+    # the median of its border is grey (as `_refine` does).  Not the distance from the border's
+    # colour: in front of a dark backdrop that picks the bright white glove, not the patch.
     f = crop.astype(np.float32)
     ring = np.concatenate([f[0], f[-1], f[:, 0], f[:, -1]])
-    bg = np.median(ring, axis=0)
-    dist = np.sqrt(((f - bg) ** 2).sum(axis=2))
-    dmax = float(np.percentile(dist, 99.5))
-    if dmax < 30.0:  # nothing stands out near the hint
+    bg = np.maximum(np.median(ring, axis=0), 1.0)
+    if (bg.max() - bg.min()) / bg.max() < 0.6:
+        f = f * np.clip(bg.mean() / bg, 0.5, 2.0)
+    # else the border is itself a saturated colour (a patch larger than the window), not a tinted
+    # neutral: balancing would make that colour grey.
+    chroma = f.max(axis=2) - f.min(axis=2)
+    if hue_window is not None:
+        near = hue_distance(hsv[..., 0] * _H_DEG, hue_window[0]) <= hue_window[1]
+        chroma = np.where(near, chroma, 0.0)
+    cmax = float(np.percentile(chroma, 99.5))
+    if cmax < 30.0:  # nothing coloured near the hint
         return None
-    strong = (dist >= 0.5 * dmax).astype(np.uint8)
+    strong = (chroma >= 0.5 * cmax).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(strong, connectivity=8)
     if n <= 1:
         return None
@@ -585,10 +612,18 @@ def _sample_blob(
         if lab == 0:
             return None
     sel = labels == lab
-    core = sel & (dist >= 0.7 * float(np.percentile(dist[sel], 90)))
+    # One colour: the part of the component of the hue seen next to the hint (a touching patch of
+    # another hue is as strong, and would pull the learnt hue towards its own).
+    hh = hsv[..., 0].astype(float) * _H_DEG
+    ys, xs = np.nonzero(sel)
+    near9 = np.argsort((xs - hx) ** 2 + (ys - hy) ** 2)[:9]
+    rad = np.deg2rad(hh[ys[near9], xs[near9]])
+    at = math.degrees(math.atan2(np.sin(rad).mean(), np.cos(rad).mean()))
+    sel &= hue_distance(hh, at) <= _ONE_COLOUR_DEG
+    core = sel & (chroma >= 0.7 * float(np.percentile(chroma[sel], 90)))
     if core.sum() < 3:
         core = sel
-    hue = hsv[..., 0][core].astype(float) * _H_DEG
+    hue = hh[core]
     s = hsv[..., 1][core].astype(float) / 255.0
     v = hsv[..., 2][core].astype(float) / 255.0
     # The background around it (not the blob, not its blurred edge): what the gates must reject.
@@ -606,7 +641,7 @@ def _learn(spec: MarkerSpec, hue: np.ndarray, s: np.ndarray, v: np.ndarray) -> M
     s_med, v_med = float(np.median(s)), float(np.median(v))
     return dataclasses.replace(
         spec,
-        hue_deg=round(centre, 2),
+        hue_deg=round(centre, 2) % 360.0,  # 359.999 rounds to 360.0: a glove file reads 0.0
         hue_tol_deg=round(tol, 2),
         s_min=round(float(np.clip(0.55 * s_med, 0.12, 0.8)), 3),
         v_min=round(float(np.clip(0.45 * v_med, 0.05, 0.8)), 3),
@@ -614,9 +649,17 @@ def _learn(spec: MarkerSpec, hue: np.ndarray, s: np.ndarray, v: np.ndarray) -> M
 
 
 def _separate(glove: Glove, gap: float = 4.0) -> Glove:
-    """Shrink hue windows of different colour groups so that they do not overlap (gap degrees)."""
+    """Shrink hue windows of different colour groups so that they do not overlap (gap degrees).
+
+    Windows shrink in proportion (a learned window keeps its share), but neither below
+    min(4, room / 2) degrees, and every window stays in `HUE_TOL_RANGE` (what a glove file holds).
+    """
+    lo, hi = HUE_TOL_RANGE
     groups = glove.groups()
-    specs = {m.name: m for m in glove.markers}
+    specs = {
+        m.name: dataclasses.replace(m, hue_tol_deg=float(np.clip(m.hue_tol_deg, lo, hi)))
+        for m in glove.markers
+    }
     for _ in range(3):
         changed = False
         for i, ga in enumerate(groups):
@@ -625,17 +668,76 @@ def _separate(glove: Glove, gap: float = 4.0) -> Glove:
                     for b in gb:
                         ma, mb = specs[a], specs[b]
                         d = float(hue_distance(ma.hue_deg, mb.hue_deg))
-                        room = d - gap
-                        if ma.hue_tol_deg + mb.hue_tol_deg <= room:
+                        room = max(d - gap, 2.0)
+                        ta, tb = ma.hue_tol_deg, mb.hue_tol_deg
+                        if ta + tb <= room + 1e-9:
                             continue
-                        # Shrink the windows in proportion (a learned window keeps its share).
-                        k = max(room, 2.0) / (ma.hue_tol_deg + mb.hue_tol_deg)
-                        specs[a] = dataclasses.replace(ma, hue_tol_deg=round(ma.hue_tol_deg * k, 2))
-                        specs[b] = dataclasses.replace(mb, hue_tol_deg=round(mb.hue_tol_deg * k, 2))
+                        floor = min(4.0, room / 2)
+                        na = min(max(room * ta / (ta + tb), floor), room - floor)
+                        nb = room - na
+                        specs[a] = dataclasses.replace(
+                            ma, hue_tol_deg=max(lo, math.floor(na * 100) / 100)
+                        )
+                        specs[b] = dataclasses.replace(
+                            mb, hue_tol_deg=max(lo, math.floor(nb * 100) / 100)
+                        )
                         changed = True
         if not changed:
             break
     return dataclasses.replace(glove, markers=tuple(specs[m.name] for m in glove.markers))
+
+
+def _distinct_blobs(
+    strict: Detections, loose: Detections | None, glove: Glove
+) -> tuple[dict[str, tuple[float, float]], dict[str, str]]:
+    """One blob per marker, never one blob for two colours.
+
+    strict: detections with the glove's own gates; loose: with relaxed gates (`_relaxed`), used
+    for the markers `strict` missed.  The relaxed hue windows of neighbouring hexcone colours
+    overlap (2 x 35 deg > 60 deg): under a colour cast a blob half-way between two hues is the
+    best relaxed candidate of both, and which marker it is cannot be told from its colour, so
+    neither takes it (never a guess).  A blob already taken (strict ones first) is passed over
+    for the marker's next candidate.  Returns ({marker: (x, y) px}, {marker: why it has none}).
+    """
+    group_of = {n: gi for gi, g in enumerate(glove.groups()) for n in g}
+
+    def same(a: Candidate, b: Candidate) -> bool:
+        return math.hypot(a.x - b.x, a.y - b.y) <= math.sqrt(max(a.area, b.area) / math.pi) + 1.0
+
+    found = [n for n in glove.names if strict.get(n)]
+    relaxed_only = [n for n in glove.names if not strict.get(n) and loose and loose.get(n)]
+    relaxed_only.sort(key=lambda n: -loose[n][0].confidence)  # type: ignore[index]
+    taken: list[tuple[Candidate, int, str]] = []
+    hints: dict[str, tuple[float, float]] = {}
+    why: dict[str, str] = {}
+    for n in found + relaxed_only:
+        if n in why:
+            continue
+        cands = strict[n] if strict.get(n) else loose[n]  # type: ignore[index]
+        for k, c in enumerate(cands):
+            owner = next((o for t, gi, o in taken if gi != group_of[n] and same(c, t)), None)
+            if owner is not None:
+                why.setdefault(n, f"its blob is {owner}'s")
+                continue
+            rival = [
+                o
+                for o in relaxed_only
+                if k == 0
+                and n in relaxed_only
+                and group_of[o] != group_of[n]
+                and o not in hints
+                and same(c, loose[o][0])  # type: ignore[index]
+            ]
+            if rival:
+                for o in [n, *rival]:
+                    others = [m for m in [n, *rival] if m != o]
+                    why[o] = f"its blob at ({c.x:.0f}, {c.y:.0f}) could be {'/'.join(others)}'s"
+                break
+            taken.append((c, group_of[n], n))
+            hints[n] = (c.x, c.y)
+            why.pop(n, None)
+            break
+    return hints, why
 
 
 def calibrate_colours_report(
@@ -649,31 +751,49 @@ def calibrate_colours_report(
 
     image_bgr: (H, W, 3) uint8.  glove: the starting glove (default_glove() if None).
     hints: rough (x, y) px of markers in the image; without hints, the markers are first found with
-      relaxed gates of `glove`.  Each marker is sampled from the saturated blob at (or nearest) its
-      hint, within `radius` px.  Markers of a shared colour get one common gate.  A marker named in
-      `hints` that has no coloured blob near its hint -> InputError naming it.
+      the gates of `glove`, and those not found with relaxed gates (a colour cast).  Each marker is
+      sampled from the coloured blob at (or nearest) its hint, within `radius` px.  Markers of a
+      shared colour get one common gate.  A marker named in `hints` that has no coloured blob near
+      its hint -> InputError naming it.
+    Without hints each marker is sampled only from pixels of its own relaxed hue window, one blob
+    never serves two colours, and a learnt hue that left the window it was found in or came within
+    `_MIN_HUE_SEPARATION` deg of another colour's is refused: such a marker keeps its spec from
+    `glove` and is reported missing (``report.missing``, with a note saying why).
+    Hue windows are kept apart between colours (`_separate`) and within `HUE_TOL_RANGE`, so the
+    glove can be written with `write_glove` and read back.
     Returns the calibrated glove (rgb display colours unchanged) and a report.
     """
     _check_image(image_bgr)
     glove = glove or default_glove()
+    relaxed = _relaxed(glove)
+    notes: dict[str, str] = {}
     if hints is None:
-        dets = detect(image_bgr, _relaxed(glove))
-        hints = {n: (c[0].x, c[0].y) for n, c in dets.items() if c}
+        # The glove's own gates first (a loose window also takes in clutter); the relaxed ones
+        # (an unknown colour cast) for the markers those miss.
+        strict = detect(image_bgr, glove)
+        loose = None if all(strict.values()) else detect(image_bgr, relaxed)
+        hints, why = _distinct_blobs(strict, loose, glove)
+        for n, w in why.items():
+            notes[n] = f"not found ({w}): kept its colour"
         given = False
     else:
         given = True
         for n in hints:
             if n not in glove.names:
                 raise InputError(f"unknown marker {n!r} (glove has {', '.join(glove.names)})")
-    notes: dict[str, str] = {}
     missing: list[str] = []
     samples: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-    backgrounds: list[np.ndarray] = []
+    backgrounds: dict[str, np.ndarray] = {}
     for n in glove.names:
         if n not in hints:
             missing.append(n)
+            notes.setdefault(n, "not found: kept its colour")
             continue
-        smp = _sample_blob(image_bgr, hints[n], radius)
+        window = None
+        if not given:
+            # The window it was found in, plus the drift of a blob's blurred edge (cf. `_compile`).
+            window = (glove.marker(n).hue_deg, relaxed.marker(n).hue_tol_deg + 10.0)
+        smp = _sample_blob(image_bgr, hints[n], radius, window)
         if smp is None:
             if given:
                 x, y = hints[n]
@@ -682,9 +802,10 @@ def calibrate_colours_report(
                     where=f"marker {n}",
                 )
             missing.append(n)
+            notes[n] = "no coloured blob at the detection: kept its colour"
             continue
         samples[n] = smp[:3]
-        backgrounds.append(smp[3])
+        backgrounds[n] = smp[3]
     # Shared colours: one gate from the members' pooled samples.
     for sh in glove.shared:
         got = [samples[n] for n in sh.markers if n in samples]
@@ -695,19 +816,27 @@ def calibrate_colours_report(
                     missing.remove(n)
                     notes[n] = "gate shared with " + "/".join(m for m in sh.markers if m != n)
                 samples[n] = pooled  # type: ignore[assignment]
+    learnt = {n: _learn(glove.marker(n), *smp) for n, smp in samples.items()}
+    if not given:
+        _refuse_jumps(glove, relaxed, learnt, notes)
+        for n in glove.names:
+            if n in samples and n not in learnt:
+                del samples[n]
+                backgrounds.pop(n, None)
+                missing.append(n)
+        missing.sort(key=glove.names.index)
     new = glove
-    for n, (hue, s, v) in samples.items():
-        spec = _learn(glove.marker(n), hue, s, v)
+    for n, spec in learnt.items():
         new = new.replace_marker(spec)
         notes.setdefault(
             n,
             f"hue {spec.hue_deg:.1f} +/- {spec.hue_tol_deg:.1f} deg, s >= {spec.s_min:.2f}, "
-            f"v >= {spec.v_min:.2f} (from {hue.size} px)",
+            f"v >= {spec.v_min:.2f} (from {samples[n][0].size} px)",
         )
     new = _separate(new)
     # The background near the markers (the glove in this light) must fail every gate: raise a
     # marker's saturation gate above it when its hue window lets the background in.
-    bg = np.concatenate(backgrounds) if backgrounds else np.zeros((0, 3))
+    bg = np.concatenate(list(backgrounds.values())) if backgrounds else np.zeros((0, 3))
     for n, (_hue, s, _v) in samples.items():
         spec = new.marker(n)
         leak = spec.contains(bg[:, 0], bg[:, 1], bg[:, 2]) & ~new.skin.contains(bg[:, 0], bg[:, 1])
@@ -735,6 +864,60 @@ def calibrate_colours_report(
                     break
         new = dataclasses.replace(new, skin=skin)
     return new, CalibrationReport(notes=notes, missing=missing)
+
+
+def _refuse_jumps(
+    glove: Glove, relaxed: Glove, learnt: dict[str, MarkerSpec], notes: dict[str, str]
+) -> None:
+    """Drop (in place) learnt specs that jumped to another colour; note why in `notes`.
+
+    A learnt hue must stay within the relaxed window it was searched in (plus
+    `_HUE_DRIFT_MARGIN`) of the marker's hue in `glove`, and two colour groups must stay
+    `_MIN_HUE_SEPARATION` apart (learnt or, when not learnt, as in `glove`); of two that come too
+    close, the one that moved farther from its glove hue is dropped.  A shared colour's members
+    are dropped together (one gate).
+    """
+
+    def moved(n: str) -> float:
+        return float(hue_distance(learnt[n].hue_deg, glove.marker(n).hue_deg))
+
+    groups = glove.groups()
+
+    def drop(g: tuple[str, ...], why: str) -> None:
+        for n in g:
+            if n in learnt:
+                del learnt[n]
+                notes[n] = f"{why}: kept its colour"
+
+    for g in groups:
+        for n in g:
+            if n in learnt and moved(n) > relaxed.marker(n).hue_tol_deg + _HUE_DRIFT_MARGIN:
+                drop(
+                    g,
+                    f"learnt hue {learnt[n].hue_deg:.1f} is {moved(n):.0f} deg from its glove hue",
+                )
+                break
+    while True:
+        hue = {g: (learnt.get(g[0]) or glove.marker(g[0])).hue_deg for g in groups}
+        close = [
+            (float(hue_distance(hue[a], hue[b])), a, b)
+            for i, a in enumerate(groups)
+            for b in groups[i + 1 :]
+            if (a[0] in learnt or b[0] in learnt)
+            and hue_distance(hue[a], hue[b]) < _MIN_HUE_SEPARATION
+        ]
+        if not close:
+            return
+        _d, a, b = min(close)
+        # The colour that moved farther (a colour not learnt has not moved) is the one that jumped.
+        ma = moved(a[0]) if a[0] in learnt else -1.0
+        mb = moved(b[0]) if b[0] in learnt else -1.0
+        loser, other = (a, b) if ma >= mb else (b, a)
+        drop(
+            loser,
+            f"learnt hue {hue[loser]:.1f} is within {_MIN_HUE_SEPARATION:g} deg of "
+            f"{'/'.join(other)}'s ({hue[other]:.1f})",
+        )
 
 
 def calibrate_colours(
