@@ -1,0 +1,105 @@
+"""`handcapture synth`: a synthetic gloved-hand take with ground truth (images, calib, truth)."""
+
+from __future__ import annotations
+
+from .common import add_subject_args, load_subject, load_table
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "synth",
+        help="render a synthetic gloved-hand take with ground truth",
+        description="Render a gloved hand (OpenCV drawing) seen by N calibrated cameras, with the "
+        "true poses and points.  Writes DIR/<camera>/000001.png ..., DIR/calib.toml, "
+        "DIR/truth.json (track file) and DIR/truth_points.json (points file with per-camera "
+        "visibility).",
+    )
+    p.add_argument(
+        "--motion",
+        default="random",
+        metavar="SPEC",
+        help="spell:WORD, random[:AMOUNT], pose:NAME or file:TRACK.json (default random)",
+    )
+    p.add_argument(
+        "--frames", type=int, help="frames (default: the word's length for spell, else 60)"
+    )
+    p.add_argument("--fps", type=float, default=30.0)
+    p.add_argument("--size", default="640x480", metavar="WxH", help="image size (default 640x480)")
+    p.add_argument("--cameras", type=int, default=2, metavar="N", help="cameras (default 2)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--noise", type=float, default=2.0, metavar="SIGMA", help="sensor noise, 8-bit levels"
+    )
+    p.add_argument("--blur", type=float, default=0.0, metavar="PX", help="motion blur length, px")
+    p.add_argument(
+        "--lighting", type=float, default=0.0, metavar="AMOUNT", help="lighting variation, 0-1"
+    )
+    p.add_argument("--clutter", action="store_true", help="a cluttered background")
+    p.add_argument("--ext", choices=("png", "jpg"), default="png", help="image format")
+    p.add_argument("--force", action="store_true", help="replace a non-empty output folder")
+    add_subject_args(p)
+    p.add_argument("-o", "--output", required=True, metavar="DIR")
+    p.set_defaults(run=run)
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    from ..errors import InputError
+
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = (0, 0)
+    if not sep or not (16 <= size[0] <= 8192 and 16 <= size[1] <= 8192):
+        raise InputError(f"--size must be WxH in px (16-8192), e.g. 640x480, not {text!r}")
+    return size
+
+
+def run(args) -> int:
+    import sys
+
+    from ..errors import InputError
+    from ..vision.synth import render_take
+    from .common import progress
+
+    size = parse_size(args.size)
+    if not (1 <= args.cameras <= 16):
+        raise InputError(f"--cameras must be between 1 and 16, got {args.cameras}")
+    subject, table = load_subject(args), load_table(args)
+    bar = None
+
+    def on_progress(done: int, total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = progress(iter(range(total)), total, "synth")
+        next(bar, None)
+
+    take = render_take(
+        args.motion,
+        frames=args.frames,
+        fps=args.fps,
+        size=size,
+        cameras=args.cameras,
+        seed=args.seed,
+        noise=args.noise,
+        blur=args.blur,
+        lighting=args.lighting,
+        clutter=args.clutter,
+        subject=subject,
+        table=table,
+        out_dir=args.output,
+        ext=args.ext,
+        force=args.force,
+        progress=on_progress,
+    )
+    if bar is not None:
+        for _ in bar:
+            pass
+    n = len(take.pose)
+    vis = take.visible_mask()
+    print(
+        f"synth: {n} frames x {len(take.camera_names)} cameras ({size[0]}x{size[1]}), "
+        f"{100 * vis.mean():.1f}% of marker views visible; wrote {args.output}",
+        file=sys.stderr,
+    )
+    return 0

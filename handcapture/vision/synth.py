@@ -1,0 +1,1073 @@
+"""Synthetic gloved-hand takes with ground truth, drawn with OpenCV (no bpy, no GPU).
+
+The glove: the hand model's segments are shaded capsules (white, Lambert shading from one light;
+each capsule drawn as nested strokes brightening towards the lit side), the palm a slab drawn as
+its visible face, and the painter's algorithm (far to near, by mean camera depth) lets the fingers
+hide each other; a forearm stub can hide the wrist from low views.
+
+The markers (the paper's seven characteristic points, Postulate 4; colours from
+`glove.default_glove()`) are centred exactly on the model's characteristic points
+(`hand.model.forward` ``points``, which carry the subject's marker offsets): each fingertip is a
+coloured cap, a sphere (its projection is centred on the point's from any view), and the wrist and
+little-MP patches are flat discs on the back of the hand facing its dorsal normal, the wrist's
+twice the radius of a tip's (the paper tells the green wrist from the green middle tip by area).
+Markers are drawn last, ray-cast per pixel (2 x 2 rays) against every capsule and the palm, so
+that a marker shows exactly where nothing of the hand is in front of it.  A marker is *visible* in
+a camera when its unoccluded pixels are at least `VISIBLE_FRACTION` of its face-on area at that
+distance: a marker half hidden, or a patch seen at more than about 60 degrees, is not.
+
+Camera effects, in order: motion blur (a line kernel along the hand's image motion, centred so a
+blob's centroid stays at mid-exposure), lighting variation (light direction and brightness over
+time, vignetting, a per-camera colour cast), sensor noise (Gaussian, 8-bit levels).
+
+Frames and units: world = the first camera's frame (OpenCV: x right, y down, z forward), mm;
+images are BGR uint8.  Motions (`motion_pose`) are first built in the hand-neutral space of
+`hand.poses` (hand frame = world at orientation 0) and then placed in front of the cameras
+(`place_in_view`): the back of the hand (where the markers are) towards the cameras, drifting and
+turning gently.
+
+Python API: `render_take(...)` (everything, optionally written to a folder as `synth` does),
+`Renderer` (one frame at a time, for streaming), `make_rig`, `motion_pose`, `place_in_view`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import math
+import os
+import shutil
+import tempfile
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import Cancelled, InputError
+from ..hand import constraints as C
+from ..hand import poses as P
+from ..hand.model import (
+    ANGLE_INDEX,
+    DIGITS,
+    JOINT_INDEX,
+    POINT_NAMES,
+    Kinematics,
+    Pose,
+    Subject,
+    euler_from_matrix,
+    euler_matrix,
+    forward,
+    subject_from_size,
+)
+from ..io.files import PointsTake, points_dict, track_dict
+from .camera import Camera, CameraGroup
+
+#: A marker counts as visible when its unhidden pixels are this fraction of its face-on area.
+VISIBLE_FRACTION = 0.5
+
+#: Marker radii (tip caps: spheres; wrist and little MP: discs), mm, for a hand breadth of 84 mm
+#: (scaled with breadth).  The wrist patch is the larger green one: 4x a tip's area, as
+#: `glove.WRIST_AREA_SCALE` expects.
+MARKER_RADIUS_MM: dict[str, float] = {
+    "wrist": 11.0,
+    "little_mp": 6.0,
+    **{f"{d}_tip": 5.5 for d in DIGITS},
+}
+# Capsule radii per segment (proximal, middle, distal; thumb: metacarpal, proximal, distal), mm at a
+# breadth of 84 mm: glove-covered phalanges.
+_SEGMENT_RADIUS_MM: dict[str, tuple[float, float, float]] = {
+    "thumb": (12.0, 10.5, 9.5),
+    "index": (9.5, 8.5, 7.5),
+    "middle": (10.0, 9.0, 8.0),
+    "ring": (9.5, 8.5, 7.5),
+    "little": (8.5, 7.5, 7.0),
+}
+_PALM_HALF_THICKNESS_MM = 10.0  # palm slab faces at z = -10 (dorsal) and +10 (palmar), hand frame
+_GLOVE_BGR = np.array([236.0, 238.0, 240.0])  # a slightly warm white
+_AMBIENT, _DIFFUSE = 0.38, 0.62
+#: Where the hand is, in the first camera's frame (mm): half a metre in front of it.
+DEFAULT_TARGET_MM = (0.0, 0.0, 500.0)
+
+
+# --------------------------------------------------------------------------------------------------
+# Cameras
+
+
+def _look_at(centre: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """World->camera rotation of an OpenCV camera at `centre` looking at `target`, image y down."""
+    z = target - centre
+    z = z / np.linalg.norm(z)
+    x = np.cross(np.array([0.0, 1.0, 0.0]), z)
+    x = x / np.linalg.norm(x)
+    y = np.cross(z, x)
+    return np.stack([x, y, z])
+
+
+def _rig_angles(n: int, baseline_mm: float, distance_mm: float) -> list[tuple[float, float]]:
+    """(yaw, pitch) in degrees of each camera about the target, seen from the first camera.
+
+    Camera 1 sits on the first camera's optical axis; the others alternate right/left (and, past
+    three cameras, above/below) so that neighbours are about `baseline_mm` apart.
+    """
+    step = math.degrees(2 * math.asin(min(baseline_mm / (2 * distance_mm), 0.9)))
+    out = [(0.0, 0.0)]
+    for k in range(1, n):
+        ring = (k + 1) // 2
+        sign = 1.0 if k % 2 else -1.0
+        pitch = 0.0 if k < 3 else (0.6 * step if (k // 2) % 2 else -0.6 * step)
+        out.append((sign * step * (ring if k < 3 else 0.7 * ring), pitch))
+    return out
+
+
+def make_rig(
+    n: int = 2,
+    size: tuple[int, int] = (640, 480),
+    seed: int = 0,
+    *,
+    target_mm: Sequence[float] = DEFAULT_TARGET_MM,
+    baseline_mm: float = 150.0,
+    names: Sequence[str] | None = None,
+) -> CameraGroup:
+    """An N-camera rig converging on `target_mm` (about 0.5 m away), world = the first camera.
+
+    Intrinsics for `size` (W, H) px: focal length about 1.1 W (a 48 degree horizontal field of
+    view, like a webcam zoomed in a little), principal point near the centre, small distortion
+    (k1, k2, p1, p2, k3).  Neighbouring cameras are `baseline_mm` apart (10-20 cm is usual).
+    """
+    if n < 1:
+        raise InputError(f"--cameras must be at least 1, got {n}")
+    w, h = int(size[0]), int(size[1])
+    rng = np.random.default_rng([seed, 7])
+    target = np.asarray(target_mm, dtype=float)
+    dist0 = float(np.linalg.norm(target))
+    names = list(names) if names else [f"cam{k + 1}" for k in range(n)]
+    cams = []
+    for k, (yaw, pitch) in enumerate(_rig_angles(n, baseline_mm, dist0)):
+        f = w * rng.uniform(1.05, 1.15)
+        cx, cy = w / 2 + rng.uniform(-0.01, 0.01) * w, h / 2 + rng.uniform(-0.01, 0.01) * h
+        matrix = np.array([[f, 0.0, cx], [0.0, f * rng.uniform(0.998, 1.002), cy], [0, 0, 1.0]])
+        dist = np.array(
+            [
+                rng.uniform(-0.06, 0.06),
+                rng.uniform(-0.05, 0.05),
+                rng.uniform(-5e-4, 5e-4),
+                rng.uniform(-5e-4, 5e-4),
+                0.0,
+            ]
+        )
+        if k == 0:
+            r = np.eye(3)
+            t = np.zeros(3)
+        else:
+            ry, rx = math.radians(yaw), math.radians(pitch)
+            # orbit the target: centre = target + Rot(yaw, pitch) (0, 0, -d), a little height jitter
+            back = np.array(
+                [
+                    -math.sin(ry) * math.cos(rx) * dist0,
+                    math.sin(rx) * dist0,
+                    -math.cos(ry) * math.cos(rx) * dist0,
+                ]
+            )
+            centre = target + back + rng.uniform(-10, 10, 3) * [1, 1, 0.5]
+            aim = target + rng.uniform(-15, 15, 3)
+            r = _look_at(centre, aim)
+            t = -r @ centre
+        rvec = cv2.Rodrigues(r)[0].ravel()
+        cams.append(Camera(names[k], (w, h), matrix, dist, rvec, t))
+    return CameraGroup(cams)
+
+
+def _cam_rt(cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+    r = cv2.Rodrigues(np.asarray(cam.rvec, dtype=float).reshape(3))[0]
+    return r, np.asarray(cam.tvec, dtype=float).reshape(3)
+
+
+# --------------------------------------------------------------------------------------------------
+# Motions
+
+
+def _ease(u: np.ndarray) -> np.ndarray:
+    return u * u * (3 - 2 * u)
+
+
+def _resample(pose: Pose, n: int, subject: Subject, table) -> Pose:
+    """Resample a pose sequence to n frames (linear in every parameter, then projected)."""
+    m = len(pose)
+    if m == n:
+        return pose
+    s = np.linspace(0.0, m - 1, n)
+    i0 = np.floor(s).astype(int)
+    i1 = np.minimum(i0 + 1, m - 1)
+    w = (s - i0)[:, None]
+    out = Pose(
+        pose.position[i0] * (1 - w) + pose.position[i1] * w,
+        pose.orientation[i0] * (1 - w) + pose.orientation[i1] * w,
+        pose.angles[i0] * (1 - w[:, :, None]) + pose.angles[i1] * w[:, :, None],
+    )
+    out.angles[:] = C.project(out.angles, table, subject)
+    return out
+
+
+#: `random`'s default AMOUNT: how far (0-1) keyframes go from the open hand towards uniform samples
+#: of the feasible space.  1 is the whole space; much beyond 0.5, curled fingers hide their caps
+#: from cameras behind the hand most of the time.
+RANDOM_AMOUNT = 0.5
+
+
+def random_motion(
+    frames: int,
+    fps: float,
+    rng: np.random.Generator,
+    subject: Subject,
+    table: C.ConstraintTable | None = None,
+    *,
+    amount: float = RANDOM_AMOUNT,
+    key_seconds: float = 0.8,
+) -> Pose:
+    """Wander through the feasible pose space: keyframes every `key_seconds`, eased in between.
+
+    Keyframe k is the open hand moved a random fraction u_k ~ U(0, amount) of the way towards a
+    uniform feasible sample (`constraints.sample_feasible`), then projected; in-between frames are
+    smoothstep-eased and projected back inside the constraints (constraint 5's set is not convex,
+    so an interpolated pose may leave it).  Orientation and position stay at the neutral 0 (see
+    `place_in_view`).
+    """
+    step = max(2, int(round(key_seconds * fps)))
+    nkeys = frames // step + 2
+    open_a = P.pose("open", subject, table).angles[0]
+    samples = C.sample_feasible(nkeys, rng, table, subject)
+    u = rng.uniform(0.0, amount, size=(nkeys, 1, 1))
+    keys = C.project(open_a + u * (samples - open_a), table, subject)
+    t = np.arange(frames) / step
+    k = np.minimum(t.astype(int), nkeys - 2)
+    w = _ease(t - k)[:, None, None]
+    ang = keys[k] * (1 - w) + keys[k + 1] * w
+    ang = C.project(ang, table, subject)
+    return Pose(np.zeros((frames, 3)), np.zeros((frames, 3)), ang)
+
+
+def motion_pose(
+    spec: str,
+    frames: int | None,
+    fps: float,
+    subject: Subject,
+    table: C.ConstraintTable | None = None,
+    seed: int = 0,
+) -> Pose:
+    """A `--motion` spec -> poses in the hand-neutral space of `hand.poses`.
+
+    ``spell:WORD`` (`poses.spell`, resampled to `frames` if given), ``random`` or
+    ``random:AMOUNT`` (`random_motion`, AMOUNT 0-1, default `RANDOM_AMOUNT`),
+    ``pose:NAME`` (a named pose held, or a named motion), ``file:TRACK.json`` (a track file's
+    frames, the first `frames` of them; positions and orientations are taken as neutral-space
+    offsets and the angles are brought inside the constraints).
+    """
+    kind, _, arg = spec.partition(":")
+    rng = np.random.default_rng([seed, 1])
+    if frames is not None and frames < 1:
+        raise InputError(f"--frames must be at least 1, got {frames}")
+    if kind == "spell" and arg:
+        pose = P.spell(arg, subject, table=table)
+        return _resample(pose, frames, subject, table) if frames else pose
+    if kind == "random":
+        try:
+            amount = float(arg) if arg else RANDOM_AMOUNT
+        except ValueError:
+            amount = -1.0
+        if not 0.0 <= amount <= 1.0:
+            raise InputError(f"--motion random:AMOUNT needs AMOUNT between 0 and 1, not {arg!r}")
+        return random_motion(frames or 60, fps, rng, subject, table, amount=amount)
+    if kind == "pose" and arg:
+        n = frames or 30
+        if arg in P.MOTIONS:
+            return P.motion(arg, n, subject, table)
+        one = P.pose(arg, subject, table)
+        return Pose(
+            np.repeat(one.position, n, 0),
+            np.repeat(one.orientation, n, 0),
+            np.repeat(one.angles, n, 0),
+        )
+    if kind == "file" and arg:
+        from ..io.files import read_track
+
+        take = read_track(arg)
+        pose = take.pose[: frames or len(take.pose)]
+        # Replayed relative to the first frame, so that the take starts facing the cameras
+        # whatever world frame the file was captured in.
+        r = pose.world_rotation()
+        rel = np.swapaxes(r[:1], -1, -2) @ r
+        pose.position = np.einsum("ij,fj->fi", r[0].T, pose.position - pose.position[:1])
+        pose.orientation = np.degrees(euler_from_matrix(rel))
+        pose.angles[:, ANGLE_INDEX["wrist"]] = 0.0
+        pose.angles[:] = C.project(pose.angles, table, subject)
+        return pose
+    raise InputError(
+        f"--motion must be spell:WORD, random[:AMOUNT], pose:NAME or file:TRACK.json, not {spec!r}"
+    )
+
+
+def place_in_view(
+    pose: Pose,
+    subject: Subject,
+    fps: float,
+    seed: int = 0,
+    *,
+    target_mm: Sequence[float] = DEFAULT_TARGET_MM,
+    facing: str = "back",
+    drift_mm: float = 25.0,
+    turn_deg: float = 12.0,
+) -> Pose:
+    """Put a neutral-space pose in front of the cameras (world = the first camera's frame, mm).
+
+    The back of the hand faces the cameras (``facing="palm"`` turns it round), fingers up in the
+    image; the palm's centre sits at `target_mm`, drifting up to `drift_mm` and turning up to
+    `turn_deg` about each axis with slow random sinusoids (periods of 3-8 s).  The pose's own
+    orientation and position (a letter's tilt, a J's trace) are applied in the hand-neutral space
+    first.
+    """
+    n = len(pose)
+    rng = np.random.default_rng([seed, 2])
+    t = np.arange(n) / fps
+    per = rng.uniform(3.0, 8.0, size=(2, 3))
+    ph = rng.uniform(0, 2 * np.pi, size=(2, 3))
+    wobble = turn_deg * np.sin(2 * np.pi * t[:, None] / per[0] + ph[0])
+    drift = drift_mm * np.sin(2 * np.pi * t[:, None] / per[1] + ph[1]) * [1.0, 0.8, 1.2]
+    # neutral hand frame -> camera: fingers (+y) up the image (-y), palmar (+z) away from the camera
+    # for the back view; for the palm view the palmar side faces the camera.
+    base = np.diag([-1.0, -1.0, 1.0]) if facing == "back" else np.diag([1.0, -1.0, -1.0])
+    r_view = euler_matrix(np.radians(wobble)) @ base  # (F, 3, 3)
+    r_pose = euler_matrix(np.radians(pose.orientation))
+    r_world = r_view @ r_pose
+    centre_h = np.array([0.0, 0.42 * subject.length_mm, 0.0])  # palm centre in the hand frame
+    r_full = r_world @ euler_matrix(np.radians(pose.angles[:, ANGLE_INDEX["wrist"]]))
+    pos = (
+        np.asarray(target_mm, dtype=float)
+        + drift
+        + np.einsum("fij,fj->fi", r_view, pose.position)
+        - r_full @ centre_h
+    )
+    return Pose(pos, np.degrees(euler_from_matrix(r_world)), pose.angles.copy())
+
+
+# --------------------------------------------------------------------------------------------------
+# Drawing
+
+
+def _glove_colours(glove) -> dict[str, np.ndarray]:
+    """Marker name -> BGR float colour (0-255) from a glove's marker specs."""
+    specs = glove.markers.values() if isinstance(glove.markers, Mapping) else glove.markers
+    out = {}
+    for m in specs:
+        r, g, b = (float(x) for x in m.rgb)
+        if max(r, g, b) <= 1.0:
+            r, g, b = 255 * r, 255 * g, 255 * b
+        out[m.name] = np.array([b, g, r])
+    missing = [n for n in POINT_NAMES if n not in out]
+    if missing:
+        raise InputError(f"glove has no marker {missing[0]!r}")
+    return out
+
+
+def _background(size: tuple[int, int], rng: np.random.Generator, clutter: bool) -> np.ndarray:
+    """A dim grey gradient wall; with `clutter`, random shapes and colours (some saturated)."""
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    base = rng.uniform(55, 85)
+    g = base + 25 * (xx / w) * rng.uniform(-1, 1) + 20 * (yy / h) * rng.uniform(-1, 1)
+    tint = rng.uniform(0.9, 1.1, 3).astype(np.float32)
+    img = np.clip(g[..., None] * tint, 0, 255).astype(np.uint8)
+    if clutter:
+        s = w / 640
+        for _ in range(int(rng.integers(25, 40))):
+            hue = rng.uniform(0, 180)
+            sat = rng.uniform(0, 255) if rng.random() < 0.35 else rng.uniform(0, 70)
+            val = rng.uniform(40, 230)
+            hsv = np.uint8([[[hue, sat, val]]])
+            col = tuple(int(c) for c in cv2.cvtColor(hsv, cv2.COLOR_HSV2BGR)[0, 0])
+            x, y = int(rng.uniform(0, w)), int(rng.uniform(0, h))
+            kind = rng.integers(0, 4)
+            if kind == 0:
+                a, b = int(rng.uniform(10, 120) * s), int(rng.uniform(10, 120) * s)
+                cv2.rectangle(img, (x, y), (x + a, y + b), col, -1)
+            elif kind == 1:
+                ax = (int(rng.uniform(4, 60) * s), int(rng.uniform(4, 60) * s))
+                cv2.ellipse(img, (x, y), ax, rng.uniform(0, 180), 0, 360, col, -1, cv2.LINE_AA)
+            elif kind == 2:
+                x2, y2 = int(rng.uniform(0, w)), int(rng.uniform(0, h))
+                cv2.line(img, (x, y), (x2, y2), col, max(1, int(rng.uniform(1, 8) * s)))
+            else:
+                pts = (rng.uniform(-50, 50, (5, 2)) * s + [x, y]).astype(np.int32)
+                cv2.fillPoly(img, [pts], col, cv2.LINE_AA)
+        img = cv2.GaussianBlur(img, (0, 0), 0.7)
+    return img
+
+
+def _vignette_gain(size: tuple[int, int], amount: float, rng: np.random.Generator) -> np.ndarray:
+    """(H, W, 3) float32 per-pixel gain: vignetting and a colour cast, both scaled by `amount`."""
+    w, h = size
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    r2 = ((xx - w / 2) ** 2 + (yy - h / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
+    v = 1.0 - 0.35 * amount * r2
+    cast = 1.0 + amount * rng.uniform(-0.08, 0.08, 3).astype(np.float32)
+    return (v[..., None] * cast).astype(np.float32)
+
+
+_SHIFT = 4  # fixed-point bits for sub-pixel drawing
+_ONE = 1 << _SHIFT
+
+
+def _fx(p: np.ndarray) -> np.ndarray:
+    return np.round(np.asarray(p) * _ONE).astype(np.int32)
+
+
+def _lambert(n: np.ndarray, light: np.ndarray) -> np.ndarray:
+    return _AMBIENT + _DIFFUSE * np.clip(n @ light, 0.0, None)
+
+
+def _capsule_layers(
+    p1: np.ndarray, p2: np.ndarray, r1: float, r2: float, c1: np.ndarray, c2: np.ndarray, light
+) -> list[tuple[np.ndarray, np.ndarray, float, float, float]]:
+    """Nested shaded capsules approximating a Lambert-shaded cylinder: (p1, p2, r1, r2, shade)."""
+    a = c2 - c1
+    a = a / max(np.linalg.norm(a), 1e-9)
+    m = (c1 + c2) / 2
+    v = -m / max(np.linalg.norm(m), 1e-9)
+    n0 = v - (v @ a) * a
+    n0 = n0 / max(np.linalg.norm(n0), 1e-9)
+    side = np.cross(a, n0)
+    s = np.array([-0.9, -0.5, 0.0, 0.5, 0.9])
+    normals = np.sqrt(1 - s[:, None] ** 2) * n0 + s[:, None] * side
+    shade = _lambert(normals, light)
+    sb = float(s[np.argmax(shade)])
+    d = p2 - p1
+    d = d / max(np.linalg.norm(d), 1e-9)
+    perp = np.array([-d[1], d[0]])
+    sgn = 1.0 if perp @ side[:2] >= 0 else -1.0
+    edge = float((shade[0] + shade[-1]) / 2)
+    top = float(shade.max())
+    mid = (edge + 2 * top) / 3
+    out = [(p1, p2, r1, r2, edge)]
+    for rho, sh in ((0.72, mid), (0.42, top)):
+        off = perp * sgn * sb * (1 - rho)
+        out.append((p1 + off * r1, p2 + off * r2, r1 * rho, r2 * rho, sh))
+    return out
+
+
+def _fill_capsule(img, p1, p2, r1, r2, colour, line_type) -> None:
+    d = p2 - p1
+    ln = float(np.linalg.norm(d))
+    if ln > 1e-6:
+        perp = np.array([-d[1], d[0]]) / ln
+        quad = np.array([p1 + perp * r1, p2 + perp * r2, p2 - perp * r2, p1 - perp * r1])
+        cv2.fillConvexPoly(img, _fx(quad), colour, line_type, _SHIFT)
+    for p, r in ((p1, r1), (p2, r2)):
+        if r > 0.3:
+            cv2.circle(
+                img,
+                tuple(int(v) for v in _fx(p)),
+                int(round(r * _ONE)),
+                colour,
+                -1,
+                line_type,
+                _SHIFT,
+            )
+
+
+class Renderer:
+    """Draws the frames of one posed take for a camera group, one frame at a time.
+
+    pose: world poses (F frames, mm, first camera's frame).  noise: sensor noise sigma in 8-bit
+    levels; blur: motion-blur length in px (along the hand's image motion); lighting: 0-1 amount
+    of lighting variation (light direction and brightness over time, vignetting, colour cast);
+    clutter: a cluttered static background.
+    """
+
+    def __init__(
+        self,
+        group: CameraGroup,
+        subject: Subject,
+        pose: Pose,
+        *,
+        glove=None,
+        seed: int = 0,
+        noise: float = 2.0,
+        blur: float = 0.0,
+        lighting: float = 0.0,
+        clutter: bool = False,
+        fps: float = 30.0,
+    ):
+        if glove is None:
+            from .glove import default_glove
+
+            glove = default_glove()
+        self.group, self.subject, self.pose = group, subject, pose
+        self.kin: Kinematics = forward(subject, pose)
+        self.colours = _glove_colours(glove)
+        self.seed, self.noise, self.blur, self.lighting = seed, noise, blur, lighting
+        self.fps = fps
+        self.cameras = list(group.cameras)
+        rng = np.random.default_rng([seed, 3])
+        self.backgrounds = [_background(tuple(c.size), rng, clutter) for c in self.cameras]
+        self.gains = (
+            [_vignette_gain(tuple(c.size), lighting, rng) for c in self.cameras]
+            if lighting > 0
+            else None
+        )
+        self._rt = [_cam_rt(c) for c in self.cameras]
+        self._light_phase = rng.uniform(0, 2 * np.pi, 3)
+        s = subject.breadth_mm / 84.0
+        self._marker_r = {k: v * s for k, v in MARKER_RADIUS_MM.items()}
+        self._seg_r = {k: tuple(r * s for r in v) for k, v in _SEGMENT_RADIUS_MM.items()}
+        n = len(pose)
+        self.visible = np.zeros((len(self.cameras), n, len(POINT_NAMES)))  # visible fraction
+        self.pixels = np.stack(
+            [c_.project(self.kin.points.reshape(-1, 3)).reshape(n, -1, 2) for c_ in self.cameras]
+        )  # (C, F, 7, 2) true projections (with distortion)
+        self._palm_local = self._palm_outline()
+
+    def __len__(self) -> int:
+        return len(self.pose)
+
+    # -- geometry ----------------------------------------------------------------------------
+    def _palm_outline(self) -> np.ndarray:
+        """(K, 2) palm outline (x, y) in the right-hand model's hand frame, mm."""
+        d = self.subject.digits
+        hb = self.subject.breadth_mm
+        ri, rl = self._seg_r["index"][0], self._seg_r["little"][0]
+        pts = [
+            (-0.40 * hb, -0.02 * self.subject.length_mm),  # ulnar wrist
+            (d["little"].base[0] - rl, d["little"].base[1] - 6),
+            (d["little"].base[0] - 0.3 * rl, d["little"].base[1] + 0.6 * rl),
+            (d["ring"].base[0], d["ring"].base[1] + 0.6 * rl),
+            (d["middle"].base[0], d["middle"].base[1] + 0.6 * ri),
+            (d["index"].base[0] + 0.3 * ri, d["index"].base[1] + 0.6 * ri),
+            (d["index"].base[0] + ri, d["index"].base[1] - 8),
+            (d["thumb"].base[0] + 0.6 * self._seg_r["thumb"][0], d["thumb"].base[1] + 4),
+            (0.36 * hb, -0.02 * self.subject.length_mm),  # radial wrist
+        ]
+        return np.asarray(pts, dtype=float)
+
+    def _light(self, i: int) -> np.ndarray:
+        """Light direction (towards the light) in the world frame: above left of the cameras."""
+        base = np.array([-0.4, -0.7, -0.6])
+        if self.lighting > 0:
+            t = i / self.fps
+            base = base + 0.5 * self.lighting * np.sin(2 * np.pi * t / 4.0 + self._light_phase)
+        return base / np.linalg.norm(base)
+
+    def _scene(self, i: int):
+        """World-space geometry of frame i.
+
+        Returns capsules [(name, a (3,), b (3,), ra, rb)], palm faces [(name, polygon (K, 3),
+        outward normal (3,))], the palm's mid-plane (origin, x axis, y axis, normal) and markers
+        [(k, name, kind "sphere"|"disc", centre (3,), normal (3,))].
+        """
+        kin, subj = self.kin, self.subject
+        j = kin.joints[i]
+        rh = self.pose.world_rotation()[i]
+        mir = np.array([subj.mirror, 1.0, 1.0])
+        caps = []
+        for dname in DIGITS:
+            names = (
+                ["thumb_cmc", "thumb_mp", "thumb_ip", "thumb_tip"]
+                if dname == "thumb"
+                else [f"{dname}_{k}" for k in ("mp", "pip", "dip", "tip")]
+            )
+            radii = self._seg_r[dname]
+            for k in range(3):
+                a, b = j[JOINT_INDEX[names[k]]], j[JOINT_INDEX[names[k + 1]]]
+                rb = 0.5 * (radii[k] + radii[k + 1]) if k < 2 else self._marker_r[f"{dname}_tip"]
+                if k == 2:
+                    # the distal capsule tapers to the cap's radius and its round end stops at the
+                    # tip joint: the fingertip is the glove's coloured cap (the marker sphere),
+                    # which shows whole from the back and from the end of the finger
+                    ln = float(np.linalg.norm(b - a))
+                    b = a + (b - a) * max(ln - rb, 0.3 * ln) / max(ln, 1e-9)
+                caps.append((f"{dname}{k}", a, b, radii[k], rb))
+        # forearm stub, proximal of the wrist (it can hide the wrist patch from low views)
+        yax = rh[:, 1]
+        caps.append(("forearm", j[0] - yax * 30, j[0] - yax * 220, 22.0, 28.0))
+        outline = self._palm_local
+        faces = []
+        for zsign, name in ((-1.0, "dorsal"), (1.0, "palmar")):
+            z = zsign * _PALM_HALF_THICKNESS_MM
+            local = np.column_stack([outline, np.full(len(outline), z)]) * mir
+            faces.append((name, j[0] + local @ rh.T, rh @ np.array([0.0, 0.0, zsign])))
+        plane = (j[0], rh[:, 0] * subj.mirror, rh[:, 1], rh[:, 2])
+        markers = []
+        for k, name in enumerate(POINT_NAMES):
+            if name in ("wrist", "little_mp"):
+                markers.append((k, name, "disc", kin.points[i, k], rh @ np.array([0, 0, -1.0])))
+            else:
+                frame = kin.frames[i, JOINT_INDEX[name]]
+                markers.append((k, name, "sphere", kin.points[i, k], frame @ [0, 0, -1.0]))
+        return caps, faces, plane, markers
+
+    # -- drawing -----------------------------------------------------------------------------
+    def render(self, i: int) -> dict[str, np.ndarray]:
+        """Frame i (0-based) in every camera: {camera name: BGR uint8 image}.  Fills `visible`."""
+        caps, faces, plane, markers = self._scene(i)
+        light_w = self._light(i)
+        out = {}
+        for c, cam in enumerate(self.cameras):
+            img, vis = self._render_camera(c, cam, caps, faces, plane, markers, light_w, i)
+            self.visible[c, i] = vis
+            out[cam.name] = img
+        return out
+
+    def _render_camera(self, c, cam, caps, faces, plane, markers, light_w, i):
+        r, t = self._rt[c]
+        f = float(cam.matrix[0][0])
+        light = r @ light_w
+        # the glove: painter's order (far to near) of shaded capsules and the palm's visible face
+        nc = len(caps)
+        ends = np.array([a for _, a, _, _, _ in caps] + [b for _, _, b, _, _ in caps])
+        face_pts = np.vstack([poly for _, poly, _ in faces])
+        world = np.vstack([ends, face_pts])
+        px = cam.project(world).reshape(-1, 2)
+        zc = world @ r.T + t
+        prims = []
+        for k, (_, _, _, ra, rb) in enumerate(caps):
+            za, zb = zc[k, 2], zc[nc + k, 2]
+            if za < 50 or zb < 50:
+                continue
+            data = (px[k], px[nc + k], f * ra / za, f * rb / zb, zc[k], zc[nc + k])
+            prims.append(((za + zb) / 2, "capsule", data))
+        o = 2 * nc
+        for _, poly, normal in faces:
+            n = len(poly)
+            pz, ppx = zc[o : o + n], px[o : o + n]
+            o += n
+            nrm = r @ normal
+            centre = pz.mean(axis=0)
+            if nrm @ (-centre) > 0:  # the face towards the camera
+                prims.append((float(centre[2]), "poly", (ppx, float(_lambert(nrm, light)))))
+        prims.sort(key=lambda p: -p[0])
+        img = self.backgrounds[c].copy()
+        white = _GLOVE_BGR
+        for _, kind, data in prims:
+            if kind == "capsule":
+                p1, p2, r1, r2, c1, c2 = data
+                for q1, q2, s1, s2, shade in _capsule_layers(p1, p2, r1, r2, c1, c2, light):
+                    col = tuple(float(x) for x in np.clip(white * shade, 0, 255))
+                    _fill_capsule(img, q1, q2, s1, s2, col, cv2.LINE_AA)
+            else:
+                ppx, shade = data
+                col = tuple(float(x) for x in np.clip(white * shade, 0, 255))
+                cv2.fillPoly(img, [_fx(ppx)], col, cv2.LINE_AA, _SHIFT)
+        # the markers: ray-cast per pixel against the capsules and the palm (exact occlusion)
+        occ = (
+            zc[:nc],
+            zc[nc : 2 * nc],
+            np.array([ra for _, _, _, ra, _ in caps]),
+            np.array([rb for _, _, _, _, rb in caps]),
+        )
+        pl = (r @ plane[0] + t, r @ plane[1], r @ plane[2], r @ plane[3])
+        vis = np.zeros(len(POINT_NAMES))
+        for k, name, kind, centre, normal in markers:
+            vis[k] = self._draw_marker(
+                img, cam, f, r @ centre + t, r @ normal, kind, name, occ, pl, light
+            )
+        img = self._camera_effects(img, c, i)
+        return img, np.clip(vis, 0.0, 1.0)
+
+    def _draw_marker(self, img, cam, f, centre, normal, kind, name, occ, plane, light) -> float:
+        """Draw one marker where rays reach it unoccluded; returns its visible fraction.
+
+        centre, normal: camera frame (mm).  A sphere (fingertip cap) or a disc (wrist and little
+        MP patches, flat on the back of the hand).  2 x 2 rays per pixel (anti-aliasing).
+        """
+        rad = self._marker_r[name]
+        z = float(centre[2])
+        if z < 50:
+            return 0.0
+        if kind == "disc" and normal @ (-centre) <= 0:
+            return 0.0  # the patch faces away
+        h, w = img.shape[:2]
+        pc = cam.distort(centre[:2] / z)
+        rpx = f * rad / z
+        half = int(math.ceil(rpx * 1.15)) + 2
+        x0, y0 = int(math.floor(pc[0])) - half, int(math.floor(pc[1])) - half
+        x1, y1 = x0 + 2 * half + 2, y0 + 2 * half + 2
+        cx0, cy0, cx1, cy1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
+        if cx1 <= cx0 or cy1 <= cy0:
+            return 0.0
+        ys, xs = np.mgrid[cy0:cy1, cx0:cx1].astype(float)
+        sub = np.array([[-0.25, -0.25], [0.25, -0.25], [-0.25, 0.25], [0.25, 0.25]])
+        pix = np.stack([xs, ys], -1)[:, :, None, :] + sub  # (H, W, 4, 2)
+        crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 20, 1e-9)
+        d = cv2.undistortPointsIter(
+            pix.reshape(-1, 1, 2), cam.matrix, cam.dist, None, None, crit
+        ).reshape(-1, 2)
+        d = np.concatenate([d, np.ones((len(d), 1))], axis=1)  # ray directions, camera frame
+        if kind == "sphere":
+            b = d @ centre
+            dd = np.einsum("ij,ij->i", d, d)
+            disc = b * b - dd * (centre @ centre - rad * rad)
+            hit = disc >= 0
+            tt = (b - np.sqrt(np.where(hit, disc, 0.0))) / dd
+        else:
+            den = d @ normal
+            tt = (centre @ normal) / np.where(np.abs(den) > 1e-12, den, 1e-12)
+            s = d * tt[:, None]
+            hit = (np.linalg.norm(s - centre, axis=1) <= rad) & (tt > 0)
+        surf = d * tt[:, None]
+        ok = hit & ~_occluded(surf, hit, occ, plane, self._palm_local)
+        alpha = ok.reshape(cy1 - cy0, cx1 - cx0, 4).mean(axis=2)
+        shade = float(_lambert(normal if kind == "disc" else -centre / z, light))
+        if kind == "sphere":  # symmetric limb darkening (no bias of the blob's centroid)
+            nv = (surf - centre) / rad
+            cosv = np.clip(-(nv * d).sum(1) / np.linalg.norm(d, axis=1), 0, 1)
+            sh = (shade * (0.8 + 0.2 * cosv)).reshape(cy1 - cy0, cx1 - cx0, 4).mean(axis=2)
+        else:
+            sh = np.full(alpha.shape, shade)
+        col = self.colours[name][None, None, :] * sh[..., None]
+        roi = img[cy0:cy1, cx0:cx1].astype(np.float32)
+        a = alpha[..., None]
+        img[cy0:cy1, cx0:cx1] = np.clip(roi * (1 - a) + col * a, 0, 255).astype(np.uint8)
+        return float(alpha.sum() / (math.pi * rpx * rpx))
+
+    def _camera_effects(self, img: np.ndarray, c: int, i: int) -> np.ndarray:
+        if self.blur >= 1.0:
+            img = _motion_blur(img, self._image_motion(c, i), self.blur)
+        if self.gains is not None:
+            t = i / self.fps
+            g = 1.0 + 0.25 * self.lighting * math.sin(2 * math.pi * t / 5.0 + 0.7 * c)
+            img = cv2.multiply(img, self.gains[c], scale=g, dtype=cv2.CV_8U)
+        if self.noise > 0:
+            cv2.setRNGSeed(int(self.seed) * 100003 + i * 101 + c)
+            n = np.empty(img.shape, np.int16)
+            cv2.randn(n, 0, self.noise)
+            img = cv2.add(img, n, dtype=cv2.CV_8U)
+        return img
+
+    def _image_motion(self, c: int, i: int) -> np.ndarray:
+        """Image motion of the hand (mean over markers) around frame i, px per frame."""
+        p = self.pixels[c]
+        a, b = max(i - 1, 0), min(i + 1, len(p) - 1)
+        if a == b:
+            return np.zeros(2)
+        return (p[b] - p[a]).mean(axis=0) / (b - a)
+
+
+def _segment_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Closest approach of segments 0->q (M, 3) and a->b (K, 3): (distance (M, K), t on a->b).
+
+    Ericson, Real-Time Collision Detection, 5.1.9, vectorised over both sets.
+    """
+    d1 = q[:, None, :]
+    d2 = (b - a)[None, :, :]
+    rr = -a[None, :, :]
+    aa = np.einsum("mkj,mkj->mk", d1, d1)
+    e = np.einsum("mkj,mkj->mk", d2, d2)
+    ff = np.einsum("mkj,mkj->mk", d2, rr)
+    cc = np.einsum("mkj,mkj->mk", d1, rr)
+    bb = np.einsum("mkj,mkj->mk", d1, d2)
+    den = aa * e - bb * bb
+    s = np.where(den > 1e-9, np.clip((bb * ff - cc * e) / np.where(den > 1e-9, den, 1.0), 0, 1), 0)
+    t = (bb * s + ff) / np.maximum(e, 1e-12)
+    s = np.where(t < 0, np.clip(-cc / np.maximum(aa, 1e-12), 0, 1), s)
+    s = np.where(t > 1, np.clip((bb - cc) / np.maximum(aa, 1e-12), 0, 1), s)
+    t = np.clip(t, 0, 1)
+    dist = np.linalg.norm(s[..., None] * d1 - (a[None] + t[..., None] * d2), axis=-1)
+    return dist, t
+
+
+def _inside(poly: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Crossing-number point-in-polygon test, vectorised: poly (K, 2), points x, y (N,)."""
+    xi, yi = poly[:, 0][None], poly[:, 1][None]
+    xj, yj = np.roll(poly[:, 0], -1)[None], np.roll(poly[:, 1], -1)[None]
+    x, y = x[:, None], y[:, None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cross = ((yi > y) != (yj > y)) & (x < (xj - xi) * (y - yi) / (yj - yi) + xi)
+    return np.logical_xor.reduce(cross, axis=1)
+
+
+def _occluded(surf, hit, occ, plane, outline) -> np.ndarray:
+    """(N,) bool: the ray from the camera centre to each surface point (camera frame, mm) passes
+    through a capsule or the palm before reaching it (0.3 mm short, so the surface itself does
+    not count).  occ: capsule ends (K, 3) x 2 and radii (K,) x 2; plane: the palm's mid-plane
+    (origin, x axis, y axis, normal) with `outline` (right-hand model x, y, mm) its extent."""
+    out = np.zeros(len(surf), bool)
+    idx = np.nonzero(hit)[0]
+    if not idx.size:
+        return out
+    p = surf[idx]
+    ln = np.linalg.norm(p, axis=1)
+    q = p * ((ln - 0.3) / ln)[:, None]
+    a, b, ra, rb = occ
+    # only capsules near the bundle's central ray can occlude it
+    mid = q.mean(axis=0, keepdims=True)
+    spread = float(np.max(np.linalg.norm(q - mid, axis=1)))
+    d0, _ = _segment_distance(mid, a, b)
+    near = d0[0] < np.maximum(ra, rb) + spread + 1.0
+    blocked = np.zeros(len(q), bool)
+    if near.any():
+        dist, t = _segment_distance(q, a[near], b[near])
+        radius = ra[near][None] + t * (rb[near] - ra[near])[None]
+        blocked |= (dist < radius).any(axis=1)
+    o, ex, ey, n = plane
+    den = q @ n
+    u = (o @ n) / np.where(np.abs(den) > 1e-12, den, 1e-12)
+    cand = (u > 0) & (u < 1) & ~blocked
+    if cand.any():
+        hpt = u[cand, None] * q[cand] - o
+        blocked[np.nonzero(cand)[0]] = _inside(outline, hpt @ ex, hpt @ ey)
+    out[idx] = blocked
+    return out
+
+
+def _motion_blur(img: np.ndarray, motion: np.ndarray, length: float) -> np.ndarray:
+    """A centred line kernel `length` px long along `motion` (horizontal if the hand is still).
+
+    Centred and symmetric, so a blob's centroid stays where it is at mid-exposure.
+    """
+    n = int(math.ceil(length)) | 1
+    k = np.zeros((n, n), np.float32)
+    d = motion / np.linalg.norm(motion) if np.linalg.norm(motion) > 1e-3 else np.array([1.0, 0])
+    c = (n - 1) / 2
+    a = (c - d * length / 2).astype(np.float32)
+    b = (c + d * length / 2).astype(np.float32)
+    cv2.line(
+        k,
+        tuple(int(round(x * 16)) for x in a),
+        tuple(int(round(x * 16)) for x in b),
+        1.0,
+        1,
+        cv2.LINE_AA,
+        4,
+    )
+    k /= k.sum()
+    return cv2.filter2D(img, -1, k, borderType=cv2.BORDER_REFLECT)
+
+
+# --------------------------------------------------------------------------------------------------
+# Takes
+
+
+@dataclasses.dataclass
+class SynthTake:
+    """A rendered synthetic take and its ground truth.
+
+    group: the cameras.  pose/kin: true world poses and their forward kinematics (F frames).
+    visible: (C, F, 7) unoccluded pixels of each marker over its face-on area (0 = hidden;
+    `visible_mask` applies `VISIBLE_FRACTION`).  pixels: (C, F, 7, 2) true projections of the
+    characteristic points (distorted pixel coordinates).  images: {camera: [F images]} when kept
+    in memory.
+    """
+
+    group: CameraGroup
+    subject: Subject
+    pose: Pose
+    kin: Kinematics
+    fps: float
+    visible: np.ndarray
+    pixels: np.ndarray
+    images: dict[str, list[np.ndarray]] | None = None
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def camera_names(self) -> list[str]:
+        return [c.name for c in self.group.cameras]
+
+    def visible_mask(self) -> np.ndarray:
+        """(C, F, 7) bool: marker k visible in camera c at frame f."""
+        return self.visible >= VISIBLE_FRACTION
+
+    def truth_track(self) -> dict:
+        """The true poses as a track file object (every goal the true point, ER 0)."""
+        n = len(self.pose)
+        return track_dict(
+            self.subject,
+            self.pose,
+            self.kin,
+            fps=self.fps,
+            goals=self.kin.points,
+            er=np.zeros(n),
+            meta={"synth": self.meta},
+        )
+
+    def truth_points(self) -> PointsTake:
+        """The true characteristic points; per-frame extras ``visible`` (camera -> names seen)
+        and ``visible_fraction`` (camera -> name -> unhidden px over face-on area, 0-1)."""
+        n = len(self.pose)
+        mask = self.visible_mask()
+        extra = []
+        for i in range(n):
+            extra.append(
+                {
+                    "visible": {
+                        cam: [p for k, p in enumerate(POINT_NAMES) if mask[c, i, k]]
+                        for c, cam in enumerate(self.camera_names)
+                    },
+                    "visible_fraction": {
+                        cam: {
+                            p: round(float(self.visible[c, i, k]), 3)
+                            for k, p in enumerate(POINT_NAMES)
+                        }
+                        for c, cam in enumerate(self.camera_names)
+                    },
+                }
+            )
+        return PointsTake(
+            np.arange(1, n + 1), self.kin.points.copy(), np.ones((n, 7)), self.fps, extra
+        )
+
+
+def _check_out_dir(out_dir: Path, force: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("exists and is not a folder", path=str(out_dir))
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
+        raise InputError("folder is not empty (use --force to replace it)", path=str(out_dir))
+    parent = out_dir.parent if str(out_dir.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError("folder does not exist", path=str(parent))
+    if not os.access(parent, os.W_OK):
+        raise InputError("folder is not writable", path=str(parent))
+
+
+@contextlib.contextmanager
+def _staging_dir(out_dir: Path):
+    """A sibling temporary folder that replaces `out_dir` on success (whole folder, atomically
+    renamed); on failure or cancel it is removed and `out_dir` is left as it was."""
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent or "."))
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(tmp, 0o777 & ~umask)  # mkdtemp makes 0700; the take gets the usual mode
+    try:
+        yield tmp
+        if out_dir.exists():
+            trash = Path(
+                tempfile.mkdtemp(prefix=f".{out_dir.name}.old.", dir=out_dir.parent or ".")
+            )
+            os.replace(out_dir, trash / "old")
+            os.replace(tmp, out_dir)
+            shutil.rmtree(trash, ignore_errors=True)
+        else:
+            os.replace(tmp, out_dir)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def render_take(
+    motion: str = "random",
+    *,
+    frames: int | None = None,
+    fps: float = 30.0,
+    size: tuple[int, int] = (640, 480),
+    cameras: int = 2,
+    seed: int = 0,
+    noise: float = 2.0,
+    blur: float = 0.0,
+    lighting: float = 0.0,
+    clutter: bool = False,
+    subject: Subject | None = None,
+    glove=None,
+    table: C.ConstraintTable | None = None,
+    out_dir: str | os.PathLike | None = None,
+    ext: str = "png",
+    force: bool = False,
+    keep_images: bool | None = None,
+    facing: str = "back",
+    progress: Callable[[int, int], None] | None = None,
+    cancel: Callable[[], bool] | None = None,
+) -> SynthTake:
+    """Render a synthetic take; with `out_dir`, write it the way `handcapture synth` does.
+
+    Files: ``out_dir/<camera>/000001.<ext> ...``, ``calib.toml`` (`CameraGroup.dump`),
+    ``truth.json`` (a track file of the true poses) and ``truth_points.json`` (a points file of the
+    true characteristic points, with per-camera visibility extras).  The folder is built beside
+    `out_dir` and renamed into place at the end, so a failed or cancelled run leaves nothing; a
+    non-empty `out_dir` is refused unless `force` (then it is replaced as a whole).
+
+    Images are kept in memory (``take.images``) when there is no `out_dir`, or with `keep_images`.
+    `progress(done, total)` is called after each frame; `cancel()` returning True raises
+    `errors.Cancelled`.
+    """
+    if fps <= 0:
+        raise InputError(f"--fps must be positive, got {fps}")
+    if noise < 0 or blur < 0 or not (0 <= lighting <= 1):
+        raise InputError("--noise and --blur must be >= 0 and --lighting between 0 and 1")
+    if ext not in ("png", "jpg"):
+        raise InputError(f"--ext must be png or jpg, not {ext!r}")
+    if facing not in ("back", "palm"):
+        raise InputError(f"facing must be back or palm, not {facing!r}")
+    subject = subject or subject_from_size()
+    table = table or C.default_table()
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        _check_out_dir(out, force)
+    neutral = motion_pose(motion, frames, fps, subject, table, seed)
+    pose = place_in_view(neutral, subject, fps, seed, facing=facing)
+    group = make_rig(cameras, size, seed)
+    ren = Renderer(
+        group,
+        subject,
+        pose,
+        glove=glove,
+        seed=seed,
+        noise=noise,
+        blur=blur,
+        lighting=lighting,
+        clutter=clutter,
+        fps=fps,
+    )
+    keep = keep_images if keep_images is not None else out is None
+    images: dict[str, list[np.ndarray]] | None = (
+        {c.name: [] for c in group.cameras} if keep else None
+    )
+    meta = {
+        "motion": motion,
+        "seed": seed,
+        "size": list(size),
+        "cameras": cameras,
+        "noise": noise,
+        "blur": blur,
+        "lighting": lighting,
+        "clutter": bool(clutter),
+        "facing": facing,
+    }
+    take = SynthTake(group, subject, pose, ren.kin, fps, ren.visible, ren.pixels, images, meta)
+    n = len(pose)
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1] if ext == "png" else [cv2.IMWRITE_JPEG_QUALITY, 95]
+    stage = _staging_dir(out) if out is not None else contextlib.nullcontext(None)
+    with stage as tmp:
+        if tmp is not None:
+            for cam in group.cameras:
+                (tmp / cam.name).mkdir()
+        for i in range(n):
+            if cancel is not None and cancel():
+                raise Cancelled()
+            views = ren.render(i)
+            for name, img in views.items():
+                if tmp is not None:
+                    path = tmp / name / f"{i + 1:06d}.{ext}"
+                    if not cv2.imwrite(str(path), img, params):
+                        raise InputError("cannot write image", path=str(path))
+                if images is not None:
+                    images[name].append(img)
+            if progress is not None:
+                progress(i + 1, n)
+        if tmp is not None:
+            from ..io.atomic import write_json
+
+            group.dump(tmp / "calib.toml")
+            write_json(tmp / "truth.json", take.truth_track())
+            write_json(tmp / "truth_points.json", points_dict(take.truth_points()))
+    return take
+
+
+__all__ = [
+    "MARKER_RADIUS_MM",
+    "Renderer",
+    "SynthTake",
+    "VISIBLE_FRACTION",
+    "make_rig",
+    "motion_pose",
+    "place_in_view",
+    "RANDOM_AMOUNT",
+    "random_motion",
+    "render_take",
+]
