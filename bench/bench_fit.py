@@ -243,13 +243,30 @@ def main() -> int:
             ff = F.FastFitter(SUBJECT, T)
             return [ff.step(x) for x in gg]
 
-        sec = best_of(seq, 2)
-        its = [i["iterations"] for _, i in seq()]
+        sec = best_of(seq, 3)
+        # count the LM runs per frame (1: the warm start was kept alone, see FastFitter.step)
+        runs, lm1 = [], F._lm1
+
+        def counted(*a, runs=runs, lm1=lm1, **k):
+            runs[-1] += 1
+            return lm1(*a, **k)
+
+        ff = F.FastFitter(SUBJECT, T)
+        its = []
+        F._lm1 = counted
+        try:
+            for x in gg:
+                runs.append(0)
+                its.append(ff.step(x)[1]["iterations"])
+        finally:
+            F._lm1 = lm1
+        warm_only = np.mean(np.array(runs[1:]) == 1)
         sp.append(
             [
                 f"FastFitter one frame at a time (warm start), spelled LOVE {len(gg)} frames, {label}",
                 f"{sec / len(gg) * 1e3:.1f} ms/frame",
-                f"median {np.median(its):.0f} LM iterations",
+                f"median {np.median(its):.0f} LM iterations; warm start kept alone on "
+                f"{warm_only:.0%} of frames",
             ]
         )
     lines.append("### Speed\n")
@@ -332,9 +349,18 @@ def main() -> int:
     lines.append(table(["part", "share of `solve`"], prow))
     lines.append(
         "\nThe LM works on all frames at once; a frame leaves the batch when it converges, so the "
-        "last iterations run on few frames and cost mostly numpy call overhead. One frame at a "
-        "time the same overhead dominates (about 1 ms per LM iteration whatever the row count), "
-        "which is why FastFitter stacks its starts (warm, analytic) into one batch.\n"
+        "last iterations run on few frames and cost mostly numpy call overhead (about 1 ms per "
+        "LM iteration whatever the row count). FastFitter.step therefore has its own one-frame "
+        "path: the same LM on 1-D arrays with a fused residual + Jacobian (`_lm1`, "
+        "`residuals1`, about 0.2 ms per iteration), the warm start fitted first and kept alone "
+        "when it converges with every seen point within `warm_accept_mm` (0.05 mm) of its goal "
+        "and the same points seen as before; otherwise the analytic start is fitted too and the "
+        "lower cost wins, as before. With noisy goals the residuals cannot tell a wrong basin "
+        "from noise (with 1 mm noise the frames where the analytic start ends lower have the "
+        "same 1-4 mm residuals as the others, and a warm start always kept drifts onto other "
+        "minima and stays there: mean finger error 2.1 -> 3.2 deg, thumb 3.4 -> 6.1 deg on a "
+        "fast spelled take), so noisy frames take the full path, whose cost is now mostly the "
+        "analytic start (palm, finger IK: about 2 ms one frame at a time).\n"
     )
     text = "\n".join(lines) + f"\n(bench ran in {time.time() - t_start:.0f} s)\n"
     print(text)

@@ -216,6 +216,60 @@ def test_fastfitter_spelling_is_exact():
     assert C.is_feasible(seq.angles, T, subject).all()
 
 
+@pytest.mark.parametrize(("side", "mode"), [("right", "hard"), ("left", "soft")])
+def test_single_frame_path_matches_the_batch_model(side, mode):
+    """FastFitter.step's fused one-frame residuals and LM (`residuals1`, `_lm1`) are the batch's
+    (`residuals`, `_lm`) rewritten: same values, same iterations, same solution."""
+    from handcapture.fit import fast as F
+
+    subject = subject_from_size(side=side)
+    t = T.with_thumb_mode(mode)
+    model = F._Model(subject, t, None)
+    rng = np.random.default_rng(11)
+    true = _random_poses(6, subject, 11)
+    goals = forward(subject, true).points + rng.normal(scale=1.0, size=(6, 7, 3))
+    goals[2, POINT_INDEX["ring_tip"]] = np.nan
+    start = Pose(
+        true.position + rng.normal(scale=5.0, size=(6, 3)),
+        true.orientation + rng.normal(scale=5.0, size=(6, 3)),
+        C.project(true.angles + rng.normal(scale=8.0, size=true.angles.shape), t, subject),
+    )
+    st = model.from_pose(start)
+    for i in range(6):
+        prev = st.take([0]) if i % 2 else None  # with and without the temporal prior
+        prob = F._problem(model, F._goals_array(goals[i : i + 1]), prev, 2.0 if i % 2 else 0.0)
+        r, j = model.residuals(st.take([i]), prob)
+        r1, j1 = model.residuals1(st.p[i], st.R[i], st.x[i], prob)
+        assert np.allclose(r1, r[0], atol=1e-9) and np.allclose(j1, j[0], atol=1e-9)
+        out, cost, it, cv = F._lm(model, st.take([i]), prob)
+        out1, cost1, it1, cv1, _ = F._lm1(model, st.take([i]), prob)
+        assert (it1, cv1) == (it[0], cv[0])
+        assert abs(cost1 - cost[0]) <= 1e-9 * (1 + cost[0])
+        assert np.abs(out1.x - out.x).max() < 1e-6 and np.abs(out1.p - out.p).max() < 1e-6
+
+
+def test_fastfitter_falls_back_to_the_analytic_start():
+    """A warm start that cannot follow (the hand jumps to another pose) is not kept: the step
+    still fits the new pose exactly."""
+    subject = subject_from_size()
+    from handcapture.fit import fast as F
+
+    a, b = P.pose("asl-A", subject, T), P.pose("asl-C", subject, T)
+    b.orientation[:] += [90.0, 0.0, 0.0]
+    for p in (a, b):
+        p.position[:] += [0.0, 0.0, 500.0]
+    goals = forward(subject, Pose.concat([a, b])).points
+    ff = FastFitter(subject, T)
+    ff.step(goals[0])
+    # the warm start alone ends in a local minimum here (ER ~0.02), so the fallback is exercised
+    warm = F._lm1(ff.model, ff._prev, F._problem(ff.model, goals[1:]))[0]
+    assert er(subject, forward(subject, ff.model.to_pose(warm)).points, goals[1:])[0] > 1e-3
+    fit, info = ff.step(goals[1])
+    assert info["converged"]
+    assert er(subject, forward(subject, fit).points, goals[1:])[0] <= 1e-4
+    assert angle_errors(b, fit, T)["fingers"].max() < 0.5
+
+
 def test_temporal_prior_smooths_a_noisy_hold():
     subject = subject_from_size()
     true = P.pose("asl-C", subject, T)

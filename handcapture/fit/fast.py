@@ -219,6 +219,7 @@ class _Model:
         self.near_mm = 3.0  # see _pip_from_distance
         self._planar_tables()
         self._thumb_grid()
+        self._one_tables()
 
     # ---------------------------------------------------------------------------------------------
     # Forward model with Jacobian
@@ -341,6 +342,17 @@ class _Model:
         sw = prob.sw[:, :, None]
         r = [(sw * (x - prob.goals)).reshape(len(s), -1)]
         js = [(j * sw[..., None]).reshape(len(s), -1, self.n)] if jac else []
+        rp, jp = self.prior_rows(s, prob, jac)
+        r, js = r + rp, js + jp
+        r = np.concatenate(r, axis=1) if len(r) > 1 else r[0]
+        if not jac:
+            return r, None
+        return r, (np.concatenate(js, axis=1) if len(js) > 1 else js[0])
+
+    def prior_rows(self, s: _State, prob: _Problem, jac: bool):
+        """The rows after the springs: ([r (F, k)], [J (F, k, n)]) of the soft thumb prior and the
+        temporal prior, each present only when in use."""
+        r, js = [], []
         if self.table.thumb_mode == "soft":  # a prior of `weight` mm per degree of decoupling
             tw = self.table.thumb_weight * _DEG
             ex = s.x[:, _T0 + 3] - self.gx * (s.x[:, _T0] - self.ox)
@@ -363,10 +375,146 @@ class _Model:
                 diag = np.full(self.n, a * _DEG)
                 diag[_P] = a
                 js.append(np.broadcast_to(np.diag(diag), (len(s), self.n, self.n)))
-        r = np.concatenate(r, axis=1) if len(r) > 1 else r[0]
-        if not jac:
-            return r, None
-        return r, (np.concatenate(js, axis=1) if len(js) > 1 else js[0])
+        return r, js
+
+    # ---------------------------------------------------------------------------------------------
+    # One frame (FastFitter.step): the same model on 1-D arrays, fused, few numpy calls
+
+    def _one_tables(self) -> None:
+        """Constants of `residuals1`: index arrays that scatter the Jacobian's blocks (one frame)."""
+        n = self.n
+        self.u_idx = np.where(_F_U >= 0, _F_U, 0)  # (4,) u column (middle: any, times 0)
+        self.u_on = (_F_U >= 0).astype(float)
+        self.l3oy = self.L[:, 2] + self.off[:, 1]
+        self.c5f = self.c5.astype(float)
+        self.dk5 = np.where(self.c5, -1.0 / self.smax, 0.0)
+        # jacobian template (7, 3, n + 1): identity for the position; column n is a sink for the
+        # middle finger's (absent) abduction
+        jt = np.zeros((_NP, 3, n + 1))
+        jt[:, [0, 1, 2], [0, 1, 2]] = 1.0
+        self.j_tmpl = jt
+        # w -> w x v for each point's v = S q: entries (row, col, v component, sign)
+        ent = [
+            (0, 4, 2, 1),
+            (0, 5, 1, -1),
+            (1, 3, 2, -1),
+            (1, 5, 0, 1),
+            (2, 3, 1, 1),
+            (2, 4, 0, -1),
+        ]
+        k = np.arange(_NP)[:, None]
+        self.rot_dst = np.ravel_multi_index(
+            (np.repeat(k, 6, 1), [[e[0] for e in ent]], [[e[1] for e in ent]]), jt.shape
+        ).ravel()
+        self.rot_src = (k * 3 + [[e[2] for e in ent]]).ravel()
+        self.rot_sgn = np.tile([float(e[3]) for e in ent], _NP)
+        cols = np.stack([_F_MP, np.where(_F_U >= 0, _F_U, n), _F_PIP], -1)  # (4, 3)
+        self.f_dst = (_TIPS[:, None, None], np.arange(3)[None, :, None], cols[:, None, :])
+        self.q_tmpl = np.zeros((_NP, 3))
+        self.q_tmpl[_W], self.q_tmpl[_LMP] = self.q_wrist, self.q_lmp
+        self.t_mount_z = self.t_mount[:, 2].copy()
+        self.c3_a = np.array([FINGERS.index(a) for a, _, _, _ in self.table.c3_pairs])
+        self.c3_b = np.array([FINGERS.index(b) for _, b, _, _ in self.table.c3_pairs])
+        self.c3_ca = np.array([c[0] for c in self.c3_cols])
+        self.c3_cb = np.array([c[1] for c in self.c3_cols])
+        self.c3_dlo = np.array([c[2] for c in self.table.c3_pairs])
+        self.c3_dhi = np.array([c[3] for c in self.table.c3_pairs])
+
+    def _thumb1(self, x: np.ndarray):
+        """`thumb` for one frame: tip marker (3,) in H and d tip / d thumb parameters (3, 3 or 5)."""
+        th = x[_T0:].tolist()
+        w1x, w1z, dip = th[0], th[1], th[2]
+        if self.hard:
+            mpx, mpy = self.gx * (w1x - self.ox), self.gy * w1z
+        else:
+            mpx, mpy = th[3], th[4]
+        cx, sx, cz, sz = math.cos(w1x), math.sin(w1x), math.cos(w1z), math.sin(w1z)
+        # W1 = Rz(w1z) Rx(w1x), MP = Ry(mpy) Rx(mpx) (`euler_matrix` with the other angle 0)
+        a1 = self.t_mount @ np.array(
+            [[cz, -sz * cx, sz * sx], [sz, cz * cx, -cz * sx], [0, sx, cx]]
+        )
+        cx, sx, cy, sy = math.cos(mpx), math.sin(mpx), math.cos(mpy), math.sin(mpy)
+        a2 = a1 @ np.array([[cy, sy * sx, sy * cx], [0, cx, -sx], [-sy, cy * sx, cy * cx]])
+        cd, sd = math.cos(dip), math.sin(dip)
+        a1t, a2t = a1.T, a2.T  # rows: the frames' axes
+        o2 = self.t_base + a1t[1] * self.t_L[0]
+        o3 = o2 + a2t[1] * self.t_L[1]
+        ly, lz = self.t_L[2] + self.t_off[1], self.t_off[2]
+        m = (
+            o3
+            + a2t[1] * (cd * ly - sd * lz)
+            + a2t[2] * (sd * ly + cd * lz)
+            + a2t[0] * self.t_off[0]
+        )
+        ax = np.stack([a1t[0], self.t_mount_z, a2t[0], a1t[1], a2t[0]])  # W1.x W1.z MP.x MP.y DIP
+        v = np.stack([m - self.t_base, m - self.t_base, m - o2, m - o2, m - o3])
+        d = ax[:, [1, 2, 0]] * v[:, [2, 0, 1]] - ax[:, [2, 0, 1]] * v[:, [1, 2, 0]]  # (5, 3)
+        if self.hard:
+            dq = np.stack([d[0] + self.gx * d[2], d[1] + self.gy * d[3], d[4]], -1)
+        else:
+            dq = d[[0, 1, 4, 2, 3]].T
+        return m, dq
+
+    def residuals1(
+        self,
+        p: np.ndarray,
+        rot: np.ndarray,
+        x: np.ndarray,
+        prob: _Problem,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`residuals` of one frame, fused: r (m,) and J (m, n); p (3,) mm, rot (3, 3), x (n,).
+
+        The same sums as `fingers`, `thumb` and `points` (kept in step by tests/test_fit_fast.py)
+        written for one frame: numpy's per-call overhead, not arithmetic, is the cost here.
+        """
+        n = self.n
+        mp, pip = x[_F_MP], x[_F_PIP]
+        u = x[self.u_idx] * self.u_on
+        r_ = self.ratio
+        a2 = mp + pip
+        ang = np.concatenate([mp, a2, a2 + r_ * pip])
+        cs, sn = np.cos(ang), np.sin(ang)
+        c1, c2, c3, s1, s2, s3 = cs[:4], cs[4:8], cs[8:], sn[:4], sn[4:8], sn[8:]
+        l1, l2 = self.L[:, 0], self.L[:, 1]
+        ox, oz = self.off[:, 0], self.off[:, 2]
+        jy, jz = l1 * c1, l1 * s1  # PIP joint in the flexion plane
+        dy, dz = jy + l2 * c2, jz + l2 * s2  # DIP joint
+        y = dy + self.l3oy * c3 - oz * s3
+        z = dz + self.l3oy * s3 + oz * c3
+        k = np.minimum(np.maximum(1.0 - self.c5f * mp / self.smax, 0.0), 1.0)  # constraint 5
+        ab = k * u
+        ca, sa = np.cos(ab), np.sin(ab)
+        w0, w1 = ca * ox - sa * y, sa * ox + ca * y
+        # [w, d/dMP, d/du, d/dPIP] in each MP's rest frame (fingers' rows), then into H
+        wv = np.empty((4, 4, 3))
+        wv[0, :, 0], wv[0, :, 1], wv[0, :, 2] = w0, w1, z
+        dku = np.where(mp < self.smax, self.dk5, 0.0) * u
+        by = -(z - jz) - r_ * (z - dz)
+        bz = (y - jy) + r_ * (y - dy)
+        wv[1, :, 0], wv[1, :, 1], wv[1, :, 2] = sa * z - dku * w1, -ca * z + dku * w0, y
+        wv[2, :, 0], wv[2, :, 1], wv[2, :, 2] = -k * w1, k * w0, 0.0
+        wv[3, :, 0], wv[3, :, 1], wv[3, :, 2] = -sa * by, ca * by, bz
+        rw = np.matmul(self.r0, wv[..., None])[..., 0]  # (4, 4, 3)
+        qt, dqt = self._thumb1(x)
+        q = self.q_tmpl.copy()
+        q[_TIPS] = rw[0] + self.base
+        q[_THUMB] = qt
+        sm = rot * self.mirror  # S = R M: the hand model's frame in the world
+        v = q @ sm.T
+        sw = prob.sw[0]
+        res = (v + p - prob.goals[0]) * sw[:, None]
+        jac = self.j_tmpl.copy()
+        jac.ravel()[self.rot_dst] = v.ravel()[self.rot_src] * self.rot_sgn
+        jac[_THUMB, :, _T0:n] = sm @ dqt
+        jac[self.f_dst] = (rw[1:] @ sm.T).transpose(1, 2, 0)  # (4, 3, 3): MP.x, u, PIP
+        jac = (jac[..., :n] * sw[:, None, None]).reshape(3 * _NP, n)
+        r = res.ravel()
+        if self.table.thumb_mode == "soft" or prob.prev is not None:
+            rs, js = self.prior_rows(_State(p[None], rot[None], x[None]), prob, True)
+            return np.concatenate([r] + [a[0] for a in rs]), np.concatenate(
+                [jac] + [a[0] for a in js]
+            )
+        return r, jac
 
     # ---------------------------------------------------------------------------------------------
     # Feasibility
@@ -887,6 +1035,163 @@ def _lm(
 
 
 # --------------------------------------------------------------------------------------------------
+# One frame: `_lm` for a single row on 1-D arrays (FastFitter.step)
+
+_BIG_EYE: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _spd_solve1(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve one (k, k) symmetric positive definite system a x = b (k,).
+
+    numpy has no triangular solve, and its LU `solve` wakes OpenBLAS's threads (35 us for 20 x 20,
+    far more when the other core is busy).  The Cholesky factor of [[a, I], [I, c I]] (c huge)
+    holds L^-T in its lower-left block (its product with L^T is the identity), so
+    x = L^-T L^-1 b = Y Y^T b from one unthreaded factorisation.
+    """
+    k = len(b)
+    if k not in _BIG_EYE:
+        _BIG_EYE[k] = (np.eye(k), np.eye(k) * 1e200)
+    eye, big = _BIG_EYE[k]
+    m = np.empty((2 * k, 2 * k))
+    m[:k, :k], m[k:, :k], m[:k, k:], m[k:, k:] = a, eye, eye, big
+    try:
+        y = np.linalg.cholesky(m)[k:, :k]
+    except np.linalg.LinAlgError:  # not positive definite by round-off: a general solve
+        return np.linalg.solve(a, b)
+    return y @ (y.T @ b)
+
+
+def _rotvec_matrix1(v: np.ndarray) -> np.ndarray:
+    """`rotvec_matrix` of one rotation vector (3,) radians -> (3, 3)."""
+    x, y, z = v.tolist()
+    th2 = x * x + y * y + z * z
+    th = math.sqrt(th2)
+    if th < 1e-8:
+        a, b = 1.0 - th2 / 6, 0.5 - th2 / 24
+    else:
+        a, b = math.sin(th) / th, (1 - math.cos(th)) / th2
+    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def _clip1(model: _Model, xv: np.ndarray) -> np.ndarray:
+    """`_Model.clip` of one parameter vector (n,): box bounds, then constraint 3."""
+    xv = np.minimum(np.maximum(xv, model.lo), model.hi)
+    mp = xv[_F_MP] * _DEG
+    dd = mp[model.c3_a] - mp[model.c3_b]
+    if ((dd < model.c3_dlo) | (dd > model.c3_dhi)).any():
+        # the constraint table's own projection (constraints.project uses the same routine)
+        mp = C._project_c3(mp[None], model.table, model.c3_lo, model.c3_hi)[0]
+        xv[_F_MP] = mp * _RAD
+    return xv
+
+
+def _damped_step1(model: _Model, h, g, dg, lam: float, held, tie):
+    """`_damped_step` for one row: h (n, n), g, dg, held (n,), tie (3,).  Returns (d, free).
+
+    The step solves the reduced system P^T (H + lambda diag H) P z = -P^T g, d = P z, whose
+    columns P are the free parameters with each tied constraint-3 group of MP flexions as one
+    column (the batch's elimination, written as a selection).
+    """
+    n = len(g)
+    a = h.copy()
+    a.ravel()[:: n + 1] += lam * dg
+    free = ~held
+    if not tie.any():
+        sel = np.flatnonzero(free)
+        d = np.zeros(n)
+        d[sel] = _spd_solve1(a[np.ix_(sel, sel)], -g[sel])
+        return d, free
+    rep = [0, 1, 2, 3]  # group representative of each finger (pairs chain I-M-R-L)
+    for k in range(3):
+        if tie[k]:
+            rep[k + 1] = rep[k]
+    hf = held[_F_MP]
+    gh = np.zeros(4, dtype=bool)
+    for k in range(4):
+        gh[rep[k]] |= hf[k]
+    hf = gh[rep]  # a group with a held member is held
+    pm = np.eye(n)
+    keep = free.copy()
+    for k in range(4):
+        if rep[k] != k:
+            pm[_F_MP[k], _F_MP[rep[k]]] = 1.0
+            keep[_F_MP[k]] = False
+        elif hf[k]:
+            keep[_F_MP[k]] = False
+    pm = pm[:, keep]
+    z = _spd_solve1(pm.T @ a @ pm, -(pm.T @ g))
+    free[_F_MP] = ~hf  # members move with their group unless the group is held
+    return pm @ z, free
+
+
+def _lm1(
+    model: _Model, s: _State, prob: _Problem, max_iter: int = 100, tol: float = 1e-8
+) -> tuple[_State, float, int, bool, np.ndarray]:
+    """`_lm` for one row (s and prob of one frame), the same iteration step for step.
+
+    Returns (state, cost, iterations, converged, r) with r the final residual vector.
+    """
+    lo, hi = model.lo, model.hi
+    ca, cb, rlo, rhi = model.c3_ca, model.c3_cb, model.c3_rlo, model.c3_rhi
+    p, rot, xv = s.p[0], s.R[0], s.x[0]
+    r, j = model.residuals1(p, rot, xv, prob)
+    cost = 0.5 * float(r @ r)
+    lam, nu = 1e-3, 2.0
+    conv, it = False, 0
+    while it < max_iter:
+        it += 1
+        g = j.T @ r
+        h = j.T @ j
+        dg = np.maximum(h.diagonal(), 1e-9)
+        at_lo, at_hi = xv <= lo + 1e-12, xv >= hi - 1e-12
+        held = (at_lo & (g > 0)) | (at_hi & (g < 0))
+        dd = xv[ca] - xv[cb]
+        c_hi, c_lo = dd >= rhi - 1e-5, dd <= rlo + 1e-5
+        tie = np.zeros(3, dtype=bool)
+        delta, free = _damped_step1(model, h, g, dg, lam, held, tie)
+        for _ in range(3):
+            xn = xv + delta
+            dn = delta[ca] - delta[cb]
+            more = ((at_lo & (xn < lo)) | (at_hi & (xn > hi))) & free
+            tmore = ((c_hi & (dn > 0)) | (c_lo & (dn < 0))) & ~tie
+            if not (more.any() or tmore.any()):
+                break
+            held |= more
+            tie |= tmore
+            delta, free = _damped_step1(model, h, g, dg, lam, held, tie)
+        pn = p + delta[_P]
+        rn = _rotvec_matrix1(delta[_ROT]) @ rot
+        xn = _clip1(model, xv + delta)
+        xn[:6] = 0.0
+        r2, j2 = model.residuals1(pn, rn, xn, prob)
+        cost2 = 0.5 * float(r2 @ r2)
+        ok = cost2 < cost
+        done = (
+            (ok and cost - cost2 <= tol * cost)
+            or float(np.abs(delta).max()) < 1e-7
+            or cost <= 1e-22
+            or float(np.abs(g * free).max()) <= 1e-12
+            or lam > 1e12
+        )
+        # Nielsen's damping update from the gain ratio (actual / predicted decrease)
+        pred = -float(g @ delta) - 0.5 * float(delta @ h @ delta)
+        rho = (cost - cost2) / max(pred, 1e-300)
+        if ok:
+            p, rot, xv, r, j, cost = pn, rn, xn, r2, j2, cost2
+            lam = max(lam * max(1 / 3, 1 - (2 * rho - 1) ** 3), 1e-12)
+            nu = 2.0
+        else:
+            lam *= nu
+            nu *= 2
+        if done:
+            conv = True
+            break
+    out = _State(p[None].copy(), _orthonormal(rot[None]), xv[None].copy())
+    return out, cost, it, conv, r
+
+
+# --------------------------------------------------------------------------------------------------
 # Starts and selection
 
 
@@ -1217,33 +1522,53 @@ class FastFitter:
         )
         self._rest = self.model.from_pose(_rest_pose(subject, self.model.table))
         self._prev: _State | None = None
+        self._seen: np.ndarray | None = None  # (7,) points seen in the previous fitted frame
         self.thumb_search_mm = 2.0
+        # (mm) a converged warm start with every seen point this near its goal is kept without
+        # trying the analytic start (see `step`)
+        self.warm_accept_mm = 0.05
 
     def reset(self) -> None:
         """Forget the previous frame (the next step starts from the goals alone)."""
-        self._prev = None
+        self._prev, self._seen = None, None
 
     def step(self, goals: np.ndarray) -> tuple[Pose, dict]:
-        """Fit one frame.  goals: (7, 3) world mm, NaN rows = not seen.  Returns (1-frame Pose, info)."""
+        """Fit one frame.  goals: (7, 3) world mm, NaN rows = not seen.  Returns (1-frame Pose, info).
+
+        The warm start (the previous frame's fit) is fitted first; when it converges with every
+        seen point within `warm_accept_mm` of its goal and the same points are seen as before, it
+        is kept as it is.  Otherwise the analytic start (or the previous shape placed on the goals)
+        is fitted too and the lower cost wins (ties: the warm one).
+        """
         m = self.model
         g = _goals_array(np.asarray(goals, dtype=float).reshape(1, _NP, 3))
         have = ~np.isnan(g[0]).any(axis=1)
         if have.sum() < MIN_GOALS:
             s = self._prev if self._prev is not None else _rest(m, g)
-            self._prev = s
+            self._prev, self._seen = s, None
             return m.to_pose(s), {"iterations": 0, "converged": False}
-        prob = _problem(m, g)
-        ref = self._prev if self._prev is not None else self._rest
-        one = np.zeros(1, dtype=int)
         prev = self._prev if self.temporal_weight > 0 else None
-        cands = []
+        prob = _problem(m, g, prev, self.temporal_weight)
+        fits = []  # (state, cost, iterations, converged) per start, the warm one first
+
+        def fit(st: _State) -> None:
+            fits.append(_lm1(m, st, prob, self.max_iterations, self.tolerance)[:4])
+
         if self._prev is not None and self.warm_start:
-            cands.append((one, self._prev))
+            st, cost, it, cv, r = _lm1(m, self._prev, prob, self.max_iterations, self.tolerance)
+            fits.append((st, cost, it, cv))
+            if cv and self._seen is not None and (have == self._seen).all():
+                d = np.sqrt(np.add.reduceat(r[: 3 * _NP] ** 2, np.arange(0, 3 * _NP, 3)))
+                if (d <= self.warm_accept_mm * prob.sw[0]).all():  # d is sw * distance
+                    return self._keep(st, it, cv, have)
+        ref = self._prev if self._prev is not None else self._rest
         if have[[_W, _MID, _LMP]].all():
             # after the first frame the warm start carries continuity: the analytic start keeps
             # the previous thumb (its search is the costly part) and skips the extra candidates
             first = self._prev is None
-            cands += _analytic(m, g, ref.x, thumb=first, extra=first)
+            cands = _analytic(m, g, ref.x, thumb=first, extra=first)
+            for _, st in cands:
+                fit(st)
             st = cands[-1][1]
             if not first and have[_THUMB]:
                 # the previous thumb on the new palm: if it misses its goal by more than
@@ -1253,14 +1578,17 @@ class FastFitter:
                     loc = (g[0, _THUMB] - st.p[0]) @ (st.R[0] * m.mirror)
                     alt = st.copy()
                     alt.x[:, _T0:] = m.thumb_nearest(loc[None])
-                    cands.append((one, alt))
+                    fit(alt)
         else:
-            cands.append((one, _kabsch_start(m, g, prob.sw, ref)))
-        best, _, it, cv = _best(
-            m, g, cands, self.max_iterations, self.tolerance, prev, self.temporal_weight
-        )
-        self._prev = best
-        return m.to_pose(best), {"iterations": int(it[0]), "converged": bool(cv[0])}
+            fit(_kabsch_start(m, g, prob.sw, ref))
+        costs = np.array([c for _, c, _, _ in fits])
+        k = int(np.argmax(costs <= costs.min() * (1 + 1e-6) + 1e-12))  # ties: the earlier start
+        st, _, it, cv = fits[k]
+        return self._keep(st, it, cv, have)
+
+    def _keep(self, st: _State, it: int, cv: bool, have: np.ndarray) -> tuple[Pose, dict]:
+        self._prev, self._seen = st, have
+        return self.model.to_pose(st), {"iterations": int(it), "converged": bool(cv)}
 
 
 __all__ = ["FastFitter", "solve"]
