@@ -18,18 +18,38 @@ from .hand.model import JOINT_NAMES, POINT_NAMES
 from .io.atomic import atomic_path
 
 # Colours (BGR) for plot series, readable on white.
-_PALETTE = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148), (75, 86, 140)]
+_PALETTE = [
+    (180, 119, 31),
+    (14, 127, 255),
+    (44, 160, 44),
+    (40, 39, 214),
+    (189, 103, 148),
+    (75, 86, 140),
+]
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 # Bones of the 21-joint skeleton, for drawing.
-BONES: list[tuple[str, str]] = [("wrist", "thumb_cmc")] + [
-    (a, b)
-    for d, names in [
-        ("thumb", ["thumb_cmc", "thumb_mp", "thumb_ip", "thumb_tip"]),
-        *[(f, [f"{f}_mp", f"{f}_pip", f"{f}_dip", f"{f}_tip"]) for f in ("index", "middle", "ring", "little")],
+BONES: list[tuple[str, str]] = (
+    [("wrist", "thumb_cmc")]
+    + [
+        (a, b)
+        for d, names in [
+            ("thumb", ["thumb_cmc", "thumb_mp", "thumb_ip", "thumb_tip"]),
+            *[
+                (f, [f"{f}_mp", f"{f}_pip", f"{f}_dip", f"{f}_tip"])
+                for f in ("index", "middle", "ring", "little")
+            ],
+        ]
+        for a, b in zip(names[:-1], names[1:])
     ]
-    for a, b in zip(names[:-1], names[1:])
-] + [("wrist", "index_mp"), ("index_mp", "middle_mp"), ("middle_mp", "ring_mp"), ("ring_mp", "little_mp"), ("little_mp", "wrist")]
+    + [
+        ("wrist", "index_mp"),
+        ("index_mp", "middle_mp"),
+        ("middle_mp", "ring_mp"),
+        ("ring_mp", "little_mp"),
+        ("little_mp", "wrist"),
+    ]
+)
 
 
 def _write_png(path: str | Path, img: np.ndarray) -> None:
@@ -64,7 +84,11 @@ def line_plot(
     img = np.full((h, w, 3), 255, np.uint8)
     left, right, top, bottom = 70, 160, 34, 36
     pw, ph = w - left - right, h - top - bottom
-    xs = np.concatenate([np.asarray(x, float) for x, _ in series.values()]) if series else np.zeros(1)
+    xs = (
+        np.concatenate([np.asarray(x, float) for x, _ in series.values()])
+        if series
+        else np.zeros(1)
+    )
     ys = [np.asarray(y, float) for _, y in series.values()]
     ys = [np.log10(np.clip(y, 1e-12, None)) if log else y for y in ys]
     yall = np.concatenate(ys) if ys else np.zeros(1)
@@ -96,7 +120,9 @@ def line_plot(
         cv2.putText(img, lab, (5, yy + 4), _FONT, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
     for t in _nice_ticks(x0, x1, 8):
         xx, _ = px(t, y0)
-        cv2.putText(img, f"{t:g}", (xx - 10, top + ph + 16), _FONT, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
+        cv2.putText(
+            img, f"{t:g}", (xx - 10, top + ph + 16), _FONT, 0.4, (60, 60, 60), 1, cv2.LINE_AA
+        )
     for k, ((name, (x, _)), y) in enumerate(zip(series.items(), ys)):
         col = _PALETTE[k % len(_PALETTE)]
         x = np.asarray(x, float)
@@ -105,7 +131,9 @@ def line_plot(
             cv2.polylines(img, [np.array(pts, np.int32)], False, col, 2, cv2.LINE_AA)
         elif pts:
             cv2.circle(img, pts[0], 3, col, -1)
-        cv2.putText(img, name, (left + pw + 10, top + 14 + 18 * k), _FONT, 0.45, col, 1, cv2.LINE_AA)
+        cv2.putText(
+            img, name, (left + pw + 10, top + 14 + 18 * k), _FONT, 0.45, col, 1, cv2.LINE_AA
+        )
     cv2.putText(img, title, (left, 22), _FONT, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
     cv2.putText(img, ylabel, (left + pw + 10, top + ph), _FONT, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
     cv2.putText(img, "frame", (left + pw - 40, h - 6), _FONT, 0.4, (60, 60, 60), 1, cv2.LINE_AA)
@@ -121,7 +149,13 @@ def plot_er(track: Mapping, path: str | Path) -> None:
     x = [f["frame"] for f in fr]
     er = [f.get("er") if f.get("er") is not None else float("nan") for f in fr]
     bad = [f["frame"] for f in fr if f.get("status") != "ok"]
-    img = line_plot({"ER": (x, er)}, title="ER per frame (log10; red: predicted/failed frames)", ylabel="ER", marks=bad, log=True)
+    img = line_plot(
+        {"ER": (x, er)},
+        title="ER per frame (log10; red: predicted/failed frames)",
+        ylabel="ER",
+        marks=bad,
+        log=True,
+    )
     _write_png(path, img)
 
 
@@ -135,7 +169,10 @@ def plot_angles(track: Mapping, path: str | Path, truth: Mapping | None = None) 
     series["thumb W1.x"] = (x, [f["angles"]["thumb.W1"][0] for f in fr])
     if truth is not None:
         tf = {f["frame"]: f for f in _frames(truth)}
-        series["index PIP (truth)"] = (x, [tf[k]["angles"]["index.PIP"][0] if k in tf else float("nan") for k in x])
+        series["index PIP (truth)"] = (
+            x,
+            [tf[k]["angles"]["index.PIP"][0] if k in tf else float("nan") for k in x],
+        )
     img = line_plot(series, title="joint angles per frame (x flexion, degrees)", ylabel="deg")
     _write_png(path, img)
 
@@ -160,7 +197,7 @@ def overlay(
     pts = frame.get("points", {})
     if pts:
         uvp = camera.project(np.array([pts[n] for n in POINT_NAMES], float))
-        for i, n in enumerate(POINT_NAMES):
+        for i in range(len(POINT_NAMES)):
             c = tuple(int(v) for v in uvp[i])
             cv2.drawMarker(out, c, (255, 255, 255), cv2.MARKER_CROSS, 10, 1, cv2.LINE_AA)
     for n, d in (detections or {}).items():
@@ -170,12 +207,30 @@ def overlay(
         c = (int(round(d[0])), int(round(d[1])))
         cv2.circle(out, c, 7, (0, 0, 0), 2, cv2.LINE_AA)
         cv2.circle(out, c, 7, (int(rgb[2]), int(rgb[1]), int(rgb[0])), 1, cv2.LINE_AA)
-    cv2.putText(out, f"frame {frame['frame']}  {frame.get('status', '')}  ER {frame.get('er', float('nan')):.4f}",
-                (8, 18), _FONT, 0.5, (255, 255, 255), 2, cv2.LINE_AA)
-    cv2.putText(out, f"frame {frame['frame']}  {frame.get('status', '')}  ER {frame.get('er', float('nan')):.4f}",
-                (8, 18), _FONT, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(
+        out,
+        f"frame {frame['frame']}  {frame.get('status', '')}  ER {frame.get('er', float('nan')):.4f}",
+        (8, 18),
+        _FONT,
+        0.5,
+        (255, 255, 255),
+        2,
+        cv2.LINE_AA,
+    )
+    cv2.putText(
+        out,
+        f"frame {frame['frame']}  {frame.get('status', '')}  ER {frame.get('er', float('nan')):.4f}",
+        (8, 18),
+        _FONT,
+        0.5,
+        (0, 0, 0),
+        1,
+        cv2.LINE_AA,
+    )
     return out
 
 
-def write_overlay(path: str | Path, image: np.ndarray, camera, frame: Mapping, detections=None, marker_rgb=None) -> None:
+def write_overlay(
+    path: str | Path, image: np.ndarray, camera, frame: Mapping, detections=None, marker_rgb=None
+) -> None:
     _write_png(path, overlay(image, camera, frame, detections, marker_rgb))

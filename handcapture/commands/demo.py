@@ -32,7 +32,9 @@ def add_parser(sub) -> None:
         description="Track the bundled stereo sample, bake it onto a rig (.blend + FBX) and write a "
         "short report with pictures.",
     )
-    p.add_argument("--sample", metavar="DIR", help="a take made by `synth` (default: the bundled one)")
+    p.add_argument(
+        "--sample", metavar="DIR", help="a take made by `synth` (default: the bundled one)"
+    )
     p.add_argument("-o", "--output", default="out/demo", metavar="DIR", help="default out/demo")
     p.set_defaults(run=run)
 
@@ -44,12 +46,16 @@ def _prepare(out: Path) -> None:
         if not out.is_dir():
             raise InputError("exists and is not a folder", path=str(out))
         if any(out.iterdir()) and not (out / MARK).exists():
-            raise InputError("folder exists and was not made by the demo; choose another -o", path=str(out))
+            raise InputError(
+                "folder exists and was not made by the demo; choose another -o", path=str(out)
+            )
     else:
         if not out.parent.exists():
             out.parent.mkdir(parents=True)
         out.mkdir()
-    (out / MARK).write_text("made by `handcapture demo`; replaced on the next run\n", encoding="utf-8")
+    (out / MARK).write_text(
+        "made by `handcapture demo`; replaced on the next run\n", encoding="utf-8"
+    )
 
 
 def run(args) -> int:
@@ -77,11 +83,20 @@ def run(args) -> int:
     group = load_calibration(calib)
     cams = [d.name for d in sorted(sample.iterdir()) if d.is_dir() and d.name in group.names]
     if len(cams) < 2:
-        raise InputError("needs frame folders for at least two cameras of calib.toml", path=str(sample))
+        raise InputError(
+            "needs frame folders for at least two cameras of calib.toml", path=str(sample)
+        )
     t0 = time.monotonic()
     print(f"demo: converting {sample} ({', '.join(cams)}) into {out}/", file=sys.stderr, flush=True)
     blend = out / "demo.blend"
-    argv = ["convert", "--calib", str(calib), *[f"{c}={sample / c}" for c in cams], "-o", str(blend)]
+    argv = [
+        "convert",
+        "--calib",
+        str(calib),
+        *[f"{c}={sample / c}" for c in cams],
+        "-o",
+        str(blend),
+    ]
     argv += ["--export", str(out / "demo.fbx"), "--force"]
     status = cli_main(argv)
     if status:
@@ -97,7 +112,9 @@ def run(args) -> int:
     frames = track["frames"]
     mid = frames[len(frames) // 2]
     cam = group[cams[0]]
-    files = sorted((sample / cams[0]).glob(f"*{mid['frame']:06d}.*")) or sorted((sample / cams[0]).iterdir())
+    files = sorted((sample / cams[0]).glob(f"*{mid['frame']:06d}.*")) or sorted(
+        (sample / cams[0]).iterdir()
+    )
     img = cv2.imread(str(files[0]))
     if img is not None:
         write_overlay(out / "overlay.png", img, cam, mid)
@@ -113,7 +130,9 @@ def run(args) -> int:
     er = np.array([f["er"] for f in frames if f.get("er") is not None], float)
     lines += [
         f"| frames ok / predicted / failed | {st.count('ok')} / {st.count('predicted')} / {st.count('failed')} |",
-        f"| ER median / 95th percentile | {np.median(er):.4f} / {np.percentile(er, 95):.4f} |" if er.size else "| ER | none |",
+        f"| ER median / 95th percentile | {np.median(er):.4f} / {np.percentile(er, 95):.4f} |"
+        if er.size
+        else "| ER | none |",
     ]
     if truth is not None:
         fit_take = read_track(out / "demo.track.json")
