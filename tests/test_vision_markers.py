@@ -22,7 +22,12 @@ from handcapture.vision.glove import (
     rgb_of_hue,
     write_glove,
 )
-from handcapture.vision.markers import calibrate_colours, calibrate_colours_report, detect
+from handcapture.vision.markers import (
+    SIZE_BAND,
+    calibrate_colours,
+    calibrate_colours_report,
+    detect,
+)
 
 GLOVE = default_glove()
 TIP_R = 6.0  # fingertip patch radius, px
@@ -246,6 +251,67 @@ def test_lone_green_blob_decided_by_size_or_reported_missing():
     img, truth = scene(rng, glove=only_green, skip=("middle_tip",))
     det = detect(img, only_green)
     assert det["wrist"] == [] and det["middle_tip"] == [] and det.notes
+
+
+CAPS = ("thumb_tip", "index_tip", "middle_tip", "ring_tip", "little_tip")
+
+
+def _hidden_caps_scene(rng, *, hide=CAPS, gone=(), cut=0.35):
+    """Fingerspelling seen from behind: the curled fingers' caps mostly hidden, the wrist and
+    little-MP patches on the back of the hand whole.  Discs of radius 9 px (the wrist 18 px); each
+    cap in `hide` is covered above `cut` x its radius below its centre by a bar of glove white (a
+    finger in front), leaving a thin segment; markers in `gone` are not drawn."""
+    r = 9.0
+    radii = {n: 2 * r if n == "wrist" else r for n in GLOVE.names}
+    img, truth = scene(rng, radii=radii, skip=gone)
+    for n in hide:
+        if n in truth:
+            x, y = truth[n]
+            cv2.rectangle(
+                img, (int(x - 12), int(y - 12)), (int(x + 12), int(y + cut * r)), (235,) * 3, -1
+            )
+    return img, truth, np.pi * (2 * r + 0.5) ** 2
+
+
+def test_whole_wrist_found_when_most_caps_are_partly_hidden():
+    # Frames 84 and 103 of camera 2 of a `spell:VICTORY` synth take: the median of the patches seen
+    # (partly hidden caps) made the whole wrist patch look like clutter; the little-MP disc, whole,
+    # gives the scale.
+    rng = np.random.default_rng(18)
+    img, truth, wrist_area = _hidden_caps_scene(rng)
+    det = detect(img, GLOVE)
+    single = [det[n][0].area for n in CAPS if n != "middle_tip" and det[n]]
+    single.append(det["little_mp"][0].area)
+    assert len(single) >= 4
+    # The case: by the median reference the wrist patch is too large to be the wrist.
+    assert np.median(single) * GLOVE.marker("wrist").area_scale * SIZE_BAND < wrist_area
+    assert _err(det, truth)["wrist"] < 0.3
+    # The small green blob is the middle tip's visible segment (its centroid lies below the bar).
+    m = det["middle_tip"]
+    assert m and m[0].area < wrist_area / 8
+    assert 0 < m[0].y - truth["middle_tip"][1] < 9 and abs(m[0].x - truth["middle_tip"][0]) < 0.5
+
+    # The middle tip hidden entirely: the lone green blob is the wrist.
+    img, truth, _ = _hidden_caps_scene(rng, gone=("middle_tip",))
+    det = detect(img, GLOVE)
+    assert _err(det, truth)["wrist"] < 0.3 and det["middle_tip"] == []
+
+    # A green thing far larger than any patch seen predicts is still clutter.
+    img, truth, _ = _hidden_caps_scene(rng)
+    _disc(img, 570, 420, 35, GLOVE.marker("wrist").bgr)
+    det = detect(img, GLOVE)
+    assert _err(det, truth)["wrist"] < 0.3 and det["middle_tip"]
+    # A second green blob as large as the wrist patch: which is the wrist is not known -> missing.
+    img, truth, _ = _hidden_caps_scene(rng)
+    _disc(img, 570, 420, 18 * 1.05, GLOVE.marker("wrist").bgr)
+    det = detect(img, GLOVE)
+    assert det["wrist"] == [] and len(det.unassigned["wrist/middle_tip"]) >= 2
+    assert det["middle_tip"] and det["middle_tip"][0].area < wrist_area / 8
+    # No patch seen whole (the little-MP disc partly hidden too): nothing tells a wrist patch from
+    # green clutter of that size, so it is not taken.
+    img, truth, _ = _hidden_caps_scene(rng, hide=(*CAPS, "little_mp"))
+    det = detect(img, GLOVE)
+    assert det["little_mp"] and det["wrist"] == []
 
 
 def test_mask_limits_the_search():

@@ -22,8 +22,11 @@ wrist and the green middle tip are told apart by blob area.  Pipeline per image:
    wrist), the next the second.  With fingertip patches seen in the same image as a size
    reference, blobs no patch of the colour could be (clutter) are left out and the middle tip is
    the smaller blob that best fits a tip's size; a lone blob is assigned only when its size is
-   clearly closer to one of the expected sizes.  When sizes do not decide, the markers are missing
-   (``Detections.notes`` says why, ``Detections.unassigned`` keeps the blobs): never a guess.
+   clearly closer to one of the expected sizes.  A partly hidden patch looks smaller than it is,
+   so when most patches seen are partly hidden a whole wrist patch looks too large for the median
+   reference: a blob is still the wrist when one patch seen predicts its size (`VOUCH_BAND`).
+   When sizes do not decide, the markers are missing (``Detections.notes`` says why,
+   ``Detections.unassigned`` keeps the blobs): never a guess.
 
 Pixel coordinates: x right, y down, in px, origin at the CENTRE of the top-left pixel (OpenCV's and
 cv2.projectPoints' convention).  Areas are in px at full resolution.
@@ -383,26 +386,38 @@ def detect(
         if len(g.names) == 1:
             found.sort(key=lambda t: (-t[0].confidence, -t[0].area))
             out[g.names[0]] = [c for c, _ in found[:max_candidates]]
-    ref = _reference_area(out, glove)
+    patches = _patch_references(out, glove)
+    ref = float(np.median(patches)) if patches else None
     for g, found in zip(comp.groups, per_group):
         if len(g.names) > 1:
-            _assign_shared(g, [c for c, _ in found], ref, glove, out, max_candidates)
+            _assign_shared(g, [c for c, _ in found], ref, glove, out, max_candidates, patches)
     return out
 
 
-def _reference_area(out: Mapping[str, list[Candidate]], glove: Glove) -> float | None:
-    """Median area of a fingertip-sized patch, from the single-colour markers seen (px)."""
-    vals = []
-    for n, cands in out.items():
-        if cands and glove.shared_rule(n) is None:
-            vals.append(cands[0].area / glove.marker(n).area_scale)
-    return float(np.median(vals)) if vals else None
+def _patch_references(out: Mapping[str, list[Candidate]], glove: Glove) -> tuple[float, ...]:
+    """Per single-colour marker seen, its best blob's area over its area_scale (px): each one an
+    estimate of a fingertip patch's area in this image, too small when the patch is partly hidden.
+    Their median is the reference size of the shared-colour rule."""
+    return tuple(
+        cands[0].area / glove.marker(n).area_scale
+        for n, cands in out.items()
+        if cands and glove.shared_rule(n) is None
+    )
 
 
 #: How far (a factor on area, either way) a patch may look from its expected size relative to the
 #: fingertip patches seen in the same image: perspective (the wrist and the tips lie at different
 #: depths) and foreshortening of the flat wrist patch.
 SIZE_BAND = 3.0
+#: A blob too large for the first (largest) patch of a shared colour by the median reference is
+#: still that patch when its area is within this factor (either way) of what one single-colour patch
+#: seen predicts for it (that patch's reference x the first patch's area_scale).  Occlusion only
+#: shrinks patches: when fingerspelling hides most of the curled fingers' caps the median is small,
+#: and the one patch seen whole (often the flat little-MP disc on the back of the hand, beside the
+#: wrist's) gives the scale.  The factor allows for perspective between the two patches; it is
+#: tight because one patch, not the median of several, vouches (a blob of a single colour may be
+#: clutter): on synthetic takes with clutter, 2.0 already let green clutter take the wrist.
+VOUCH_BAND = 1.5
 
 
 def _assign_shared(
@@ -412,16 +427,19 @@ def _assign_shared(
     glove: Glove,
     out: Detections,
     max_candidates: int,
+    patches: Sequence[float] = (),
 ) -> None:
     """The paper's area rule for markers of one colour: the largest blob is the first name.
 
-    With a reference size (the single-colour patches seen, `ref` px for a fingertip patch), blobs
-    too large or too small to be any of the group's patches (background clutter) are left out
-    first; then the first name takes the largest blob that fits it, and each next name the smaller
-    blob that best fits its expected size.  Blobs whose sizes do not tell them apart (ranks within
-    a factor sqrt(ambiguity), two blobs that fit a name alike, or a lone blob near the geometric
-    middle of the expected sizes) are withheld: those markers are missing and the blobs go to
-    ``out.unassigned[group]``.
+    With a reference size (the single-colour patches seen, `ref` px for a fingertip patch: the
+    median of `patches`, `_patch_references`), blobs too large or too small to be any of the
+    group's patches (background clutter) are left out first (more than `SIZE_BAND` from the
+    expected size; a blob too large for the first name still fits it when one of `patches` vouches
+    for its size, `VOUCH_BAND`); then the first name takes the largest blob that fits it, and each
+    next name the smaller blob that best fits its expected size.  Blobs whose sizes do not tell
+    them apart (ranks within a factor sqrt(ambiguity), two blobs that fit a name alike, or a lone
+    blob near the geometric middle of the expected sizes) are withheld: those markers are missing
+    and the blobs go to ``out.unassigned[group]``.
     """
     rule = glove.shared_rule(g.names[0])
     amb = rule.ambiguity if rule else 1.5
@@ -432,7 +450,21 @@ def _assign_shared(
     expected = [s.area_scale for s in g.specs]  # SharedColour lists the largest patch first
 
     def fits(c: Candidate, i: int) -> bool:
-        return ref is None or abs(math.log(c.area / (ref * expected[i]))) <= math.log(SIZE_BAND)
+        if ref is None:
+            return True
+        rel = math.log(c.area / (ref * expected[i]))
+        if abs(rel) <= math.log(SIZE_BAND):
+            return True
+        # Too large by the median, which partly hidden patches make small: the first (largest)
+        # patch if one patch seen predicts this size.  Only the first name: its blob is then the
+        # largest, clearly the first name's by the median too, so no later rule contradicts it.
+        return (
+            i == 0
+            and rel > 0
+            and any(
+                abs(math.log(c.area / (r * expected[0]))) <= math.log(VOUCH_BAND) for r in patches
+            )
+        )
 
     plaus = [c for c in cands if any(fits(c, i) for i in range(n))]
     if not plaus:
