@@ -1,0 +1,175 @@
+"""The Blender-rendered synthetic take (handcapture.blender.render): cameras that reproduce the
+OpenCV ones, markers that land where the truth says, the files `synth` writes.
+
+Runs under bpy 5.0.1 and 4.2.23 on tiny frames (240x180, two frames).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+cv2 = pytest.importorskip("cv2")
+
+from handcapture import coords  # noqa: E402
+from handcapture.blender import render as BR  # noqa: E402
+from handcapture.blender import scene as S  # noqa: E402
+from handcapture.errors import Cancelled, InputError  # noqa: E402
+from handcapture.hand.model import POINT_NAMES  # noqa: E402
+from handcapture.io.atomic import read_json  # noqa: E402
+from handcapture.io.files import read_points, read_track  # noqa: E402
+from handcapture.vision import markers as M  # noqa: E402
+from handcapture.vision.camera import Camera, load_calibration  # noqa: E402
+from handcapture.vision.synth import make_rig  # noqa: E402
+
+SIZE = (240, 180)
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    """Letter A (a fist: most fingertips hidden) then letter B (a flat hand) in two frames."""
+    out = tmp_path_factory.mktemp("render") / "take"
+    t = BR.render_take(out, motion="spell:AB", frames=2, size=SIZE, cameras=2, seed=3)
+    return out, t, skinned_marker_centres(t.subject)
+
+
+def skinned_marker_centres(subject) -> np.ndarray:
+    """(2, 7, 3) centres (world mm) of the glove's marker parts as the rig deforms them, frames
+    1-2 of the scene render_take left behind."""
+    scene = bpy.context.scene
+    obj = bpy.data.objects["handcapture render glove"]
+    parts = BR.glove_parts(subject)
+    starts = np.cumsum([0] + [len(p["verts"]) for p in parts])
+    out = np.full((2, len(POINT_NAMES), 3), np.nan)
+    for frame in (1, 2):
+        scene.frame_set(frame)
+        ev = obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+        co = np.empty(len(ev.data.vertices) * 3)
+        ev.data.vertices.foreach_get("co", co)
+        world = coords.from_blender(co.reshape(-1, 3))  # the armature sits at the origin
+        for p, a, b in zip(parts, starts[:-1], starts[1:]):
+            if p["material"]:
+                out[frame - 1, POINT_NAMES.index(p["name"])] = world[a:b].mean(axis=0)
+    return out
+
+
+def test_files_as_synth_writes_them(take):
+    out, t, _ = take
+    for cam in ("cam1", "cam2"):
+        files = sorted(p.name for p in (out / cam).iterdir())
+        assert files == ["000001.jpg", "000002.jpg"]
+        img = cv2.imread(str(out / cam / "000001.jpg"))
+        assert img.shape == (SIZE[1], SIZE[0], 3)
+    # the cameras of the OpenCV synth (same seed), with the distortion Blender does not render
+    group = load_calibration(out / "calib.toml")
+    ref = make_rig(2, SIZE, 3)
+    for c, r in zip(group.cameras, ref.cameras):
+        assert c.name == r.name and tuple(c.size) == SIZE
+        np.testing.assert_allclose(c.matrix, r.matrix, atol=1e-6)
+        np.testing.assert_allclose(c.rvec, r.rvec, atol=1e-6)
+        np.testing.assert_allclose(c.tvec, r.tvec, atol=1e-4)
+        assert not np.any(c.dist)
+    assert np.any(ref.cameras[1].dist)  # the OpenCV rig has distortion; it was dropped
+    truth = read_track(out / "truth.json")
+    np.testing.assert_allclose(truth.pose.angles, t.pose.angles, atol=1e-3)
+    np.testing.assert_allclose(truth.pose.position, t.pose.position, atol=1e-3)
+    pts = read_points(out / "truth_points.json")
+    np.testing.assert_allclose(pts.goals, t.kin.points, atol=1e-3)
+    frames = read_json(out / "truth_points.json")["frames"]
+    seen = frames[0]["visible"]
+    assert set(seen) == {"cam1", "cam2"}
+    # a fist seen from the back hides the index, ring and little fingertips; a flat hand shows them
+    for c, cam in enumerate(("cam1", "cam2")):
+        assert "wrist" in seen[cam] and "index_tip" not in seen[cam]
+        assert {"index_tip", "ring_tip", "little_tip"} <= set(frames[1]["visible"][cam])
+        fr = frames[1]["visible_fraction"][cam]
+        np.testing.assert_allclose([fr[n] for n in POINT_NAMES], t.visible[c, 1], atol=1e-3)
+
+
+def test_rendered_markers_project_where_the_truth_says(take):
+    out, t, _ = take
+    group = load_calibration(out / "calib.toml")
+    checked, hidden = 0, 0
+    for c, cam in enumerate(group.cameras):
+        px = cam.project(t.kin.points.reshape(-1, 3)).reshape(2, len(POINT_NAMES), 2)
+        for i in range(2):
+            det = M.detect(cv2.imread(str(out / cam.name / f"{i + 1:06d}.jpg")), scale=1)
+            for k, name in enumerate(POINT_NAMES):
+                v = t.visible[c, i, k]
+                if v >= 0.9:
+                    assert det[name], f"{cam.name} frame {i + 1}: {name} not detected"
+                    d = np.hypot(det[name][0].x - px[i, k, 0], det[name][0].y - px[i, k, 1])
+                    assert d < 1.5, f"{cam.name} frame {i + 1}: {name} {d:.2f} px off"
+                    checked += 1
+                elif v == 0.0 and name not in ("wrist", "middle_tip"):  # green is shared
+                    assert not det[name], f"{cam.name} frame {i + 1}: hidden {name} detected"
+                    hidden += 1
+    assert checked >= 12 and hidden >= 4
+
+
+def test_glove_markers_ride_the_rig_onto_the_true_points(take):
+    """The keyed rig plays the truth: the skinned marker centres are the characteristic points."""
+    _out, t, centres = take
+    np.testing.assert_allclose(centres, t.kin.points, atol=0.01)
+
+
+def test_camera_settings_reproduce_opencv_intrinsics():
+    """Principal point off centre, fy != fx either way, odd size: Blender's own projection
+    (world_to_camera_view, which the render follows) lands on the OpenCV pixel."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    S.reset_scene()
+    scene = bpy.context.scene
+    rng = np.random.default_rng(0)
+    pts = rng.uniform([-80, -60, 400], [80, 60, 600], size=(20, 3))  # mm, world
+    for fy_over_fx in (0.9, 1.12):
+        k = np.array([[300.0, 0, 131.0], [0, 300.0 * fy_over_fx, 97.5], [0, 0, 1]])
+        cam = Camera("c", (301, 211), k, None, [0.05, -0.2, 0.03], [20.0, -10.0, 15.0])
+        obj = BR.add_camera(scene, cam)
+        s = BR.camera_settings(cam)
+        scene.render.resolution_x, scene.render.resolution_y = cam.size
+        scene.render.pixel_aspect_x, scene.render.pixel_aspect_y = s["pixel_aspect"]
+        for p, want in zip(pts, cam.project(pts).reshape(-1, 2)):
+            u = world_to_camera_view(scene, obj, Vector(coords.to_blender(p).tolist()))
+            got = (u.x * cam.size[0] - 0.5, (1.0 - u.y) * cam.size[1] - 0.5)
+            np.testing.assert_allclose(got, want, atol=1e-3)
+
+
+def test_cycles_renders_too(tmp_path):
+    out = tmp_path / "cy"
+    t = BR.render_take(
+        out, motion="pose:open", frames=1, size=(96, 72), engine="cycles", samples=1, ext="png"
+    )
+    img = cv2.imread(str(out / "cam1" / "000001.png"))
+    assert img.shape == (72, 96, 3)
+    assert img.std() > 10  # a hand on the wall, not a blank frame
+    assert t.meta["renderer"].endswith("cycles")
+
+
+def test_bad_arguments_and_existing_folders(tmp_path):
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "keep.txt").write_text("mine")
+    with pytest.raises(InputError, match="not empty"):
+        BR.render_take(busy, frames=1, size=SIZE)
+    assert [p.name for p in busy.iterdir()] == ["keep.txt"]
+    with pytest.raises(InputError, match="engine"):
+        BR.render_take(tmp_path / "a", engine="EEVEE")
+    with pytest.raises(InputError, match="quality"):
+        BR.render_take(tmp_path / "b", quality=0)
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    # cancelled after the first frame: nothing is left, not even the staging folder
+    done: list[int] = []
+    with pytest.raises(Cancelled):
+        BR.render_take(
+            tmp_path / "c",
+            motion="pose:open",
+            frames=3,
+            size=(64, 48),
+            progress=lambda i, n: done.append(i),
+            cancel=lambda: bool(done),
+        )
+    assert done == [1]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]
