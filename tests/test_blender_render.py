@@ -173,3 +173,27 @@ def test_bad_arguments_and_existing_folders(tmp_path):
         )
     assert done == [1]
     assert sorted(p.name for p in tmp_path.iterdir()) == ["busy"]
+
+
+def test_synth_cli_renders_through_blender(cli, tmp_path):
+    out = tmp_path / "take"
+    status, _, err = cli(
+        "synth",
+        "--renderer",
+        "blender",
+        "--motion",
+        "pose:open",
+        "--frames",
+        "1",
+        "--size",
+        "240x180",
+        "-o",
+        out,
+    )
+    assert status == 0, err
+    assert sorted(p.name for p in (out / "cam1").iterdir()) == ["000001.jpg"]
+    assert (out / "truth.json").exists() and (out / "calib.toml").exists()
+    # OpenCV-only options are refused with one line, nothing written
+    status, _, err = cli("synth", "--renderer", "blender", "--blur", "3", "-o", tmp_path / "b")
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "--blur" in err
+    assert not (tmp_path / "b").exists()

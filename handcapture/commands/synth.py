@@ -9,8 +9,9 @@ def add_parser(sub) -> None:
     p = sub.add_parser(
         "synth",
         help="render a synthetic gloved-hand take with ground truth",
-        description="Render a gloved hand (OpenCV drawing) seen by N calibrated cameras, with the "
-        "true poses and points.  Writes DIR/<camera>/000001.png ..., DIR/calib.toml, "
+        description="Render a gloved hand seen by N calibrated cameras, with the true poses and "
+        "points: drawn by OpenCV (fast; noise, blur, lighting and clutter options) or rendered by "
+        "Blender (--renderer blender: a skinned glove mesh, Workbench or Cycles).  Writes DIR/<camera>/000001.png ..., DIR/calib.toml, "
         "DIR/truth.json (track file) and DIR/truth_points.json (points file with per-camera "
         "visibility).",
     )
@@ -35,7 +36,16 @@ def add_parser(sub) -> None:
         "--lighting", type=float, default=0.0, metavar="AMOUNT", help="lighting variation, 0-1"
     )
     p.add_argument("--clutter", action="store_true", help="a cluttered background")
-    p.add_argument("--ext", choices=("png", "jpg"), default="png", help="image format")
+    p.add_argument("--ext", choices=("png", "jpg"), help="image format (default png; blender: jpg)")
+    p.add_argument(
+        "--renderer",
+        choices=("opencv", "blender"),
+        default="opencv",
+        help="opencv (default) or blender (needs bpy; Workbench unless --engine cycles)",
+    )
+    p.add_argument(
+        "--engine", choices=("workbench", "cycles"), default="workbench", help="Blender engine"
+    )
     p.add_argument("--force", action="store_true", help="replace a non-empty output folder")
     add_subject_args(p)
     p.add_argument("-o", "--output", required=True, metavar="DIR")
@@ -59,7 +69,6 @@ def run(args) -> int:
     import sys
 
     from ..errors import InputError
-    from ..vision.synth import render_take
     from .common import progress
 
     size = parse_size(args.size)
@@ -67,6 +76,17 @@ def run(args) -> int:
         raise InputError(f"--cameras must be between 1 and 16, got {args.cameras}")
     subject, table = load_subject(args), load_table(args)
     bar = None
+    if args.renderer == "blender":
+        for flag, value, default in (
+            ("--noise", args.noise, 2.0),
+            ("--blur", args.blur, 0.0),
+            ("--lighting", args.lighting, 0.0),
+            ("--clutter", args.clutter, False),
+        ):
+            if value != default:
+                raise InputError(
+                    f"{flag} is for the OpenCV renderer; Blender renders a clean image"
+                )
 
     def on_progress(done: int, total: int) -> None:
         nonlocal bar
@@ -74,7 +94,45 @@ def run(args) -> int:
             bar = progress(iter(range(total)), total, "synth")
         next(bar, None)
 
-    take = render_take(
+    if args.renderer == "blender":
+        try:
+            from ..blender.render import render_take as render_blender
+        except ImportError as e:
+            raise InputError(f"--renderer blender needs Blender's bpy module ({e})") from None
+        take = render_blender(
+            args.output,
+            motion=args.motion,
+            frames=args.frames,
+            fps=args.fps,
+            size=size,
+            cameras=args.cameras,
+            seed=args.seed,
+            subject=subject,
+            table=table,
+            engine=args.engine.upper(),
+            ext=args.ext or "jpg",
+            force=args.force,
+            progress=on_progress,
+        )
+    else:
+        take = _render_opencv(args, size, subject, table, on_progress)
+    if bar is not None:
+        for _ in bar:
+            pass
+    n = len(take.pose)
+    vis = take.visible_mask()
+    print(
+        f"synth: {n} frames x {len(take.camera_names)} cameras ({size[0]}x{size[1]}), "
+        f"{100 * vis.mean():.1f}% of marker views visible; wrote {args.output}",
+        file=sys.stderr,
+    )
+    return 0
+
+
+def _render_opencv(args, size, subject, table, on_progress):
+    from ..vision.synth import render_take
+
+    return render_take(
         args.motion,
         frames=args.frames,
         fps=args.fps,
@@ -88,18 +146,7 @@ def run(args) -> int:
         subject=subject,
         table=table,
         out_dir=args.output,
-        ext=args.ext,
+        ext=args.ext or "png",
         force=args.force,
         progress=on_progress,
     )
-    if bar is not None:
-        for _ in bar:
-            pass
-    n = len(take.pose)
-    vis = take.visible_mask()
-    print(
-        f"synth: {n} frames x {len(take.camera_names)} cameras ({size[0]}x{size[1]}), "
-        f"{100 * vis.mean():.1f}% of marker views visible; wrote {args.output}",
-        file=sys.stderr,
-    )
-    return 0
