@@ -400,3 +400,30 @@ def test_cli_fit_bad_input(cli, tmp_path, case):
     assert len(lines) == 1 and "error" in lines[0]
     assert ("subject.toml" if case == "bad-subject" else "points.json") in lines[0]
     assert not out.exists()
+
+
+def test_unseen_digit_holds_its_last_seen_angles():
+    """An occluded fingertip: the finger keeps the angles it had when last seen (no goal invented)."""
+    from handcapture.fit.fast import hold_unseen_digits
+    from handcapture.hand.model import ANGLE_INDEX, POINT_INDEX
+
+    s = subject_from_size()
+    p = P.spell("XB", s, hold=4, move=6)  # index hooked in X, straight in B
+    g = forward(s, p).points.copy()
+    g[:, POINT_INDEX["ring_tip"]] = np.nan  # no frame is complete
+    hidden = slice(3, None)  # the index tip vanishes while still hooked
+    g[hidden, POINT_INDEX["index_tip"]] = np.nan
+    r = fit_take(s, g)
+    pip, mp, mid = ANGLE_INDEX["index.PIP"], ANGLE_INDEX["index.MP"], ANGLE_INDEX["middle.MP"]
+    assert r.pose.angles[3:, pip, 0] == pytest.approx(r.pose.angles[2, pip, 0])
+    assert r.pose.angles[2, pip, 0] == pytest.approx(p.angles[2, pip, 0], abs=0.5)
+    # ... its MP flexion only as far as constraint 3 allows beside the (seen) middle finger
+    lo, hi = C.default_table().c3_pairs[0][2:]
+    d = r.pose.angles[3:, mp, 0] - r.pose.angles[3:, mid, 0]
+    assert np.all(d <= hi + 1e-9) and np.any(d > hi - 1e-6)
+    assert C.is_feasible(r.pose.angles).all()
+    assert set(r.status) == {"predicted"} and np.nanmax(r.er) < 1e-4
+    # a previous chunk's last frame seeds the hold, and failed frames are left alone
+    prev = r.pose[2:3]
+    held = hold_unseen_digits(r.pose[3:], g[3:], C.default_table(), s, previous=prev)
+    assert held.angles[:, pip, 0] == pytest.approx(prev.angles[0, pip, 0])

@@ -1359,6 +1359,8 @@ def solve(
     temporal_weight: float = 0.0,
     weights: dict[str, float] | None = None,
     init: Pose | None = None,
+    hold_unseen: bool = True,
+    previous: Pose | None = None,
     **opts,
 ) -> tuple[Pose, list[dict]]:
     """Fit the constrained hand to F frames of goals; every returned pose is feasible.
@@ -1374,6 +1376,9 @@ def solve(
     unseen digits keep the reference's angles.  `temporal_weight` > 0 adds a residual on the change
     from the previous frame's fit (per mm and per degree, relative to a unit spring) and so solves
     frame after frame (`FastFitter`).  `init`: a Pose (1 or F frames) to start every frame from.
+    `hold_unseen`: a digit whose tip was not seen (its angles touch no goal) keeps the angles it
+    had when last seen, in this call or in `previous` (the fitted frame just before the first, e.g.
+    the last frame of the previous chunk); see `hold_unseen_digits`.
     Options: max_iterations (100), tolerance (relative cost decrease, 1e-8).
 
     Returns (Pose of F frames, per-frame info {"iterations": n, "converged": bool}).
@@ -1472,7 +1477,77 @@ def solve(
         rs.put(held, res.take(prev[held]))
         res.put(rows, rs)
     pose = model.to_pose(res)
+    if hold_unseen and warm_start:
+        pose = hold_unseen_digits(pose, g, t, subject, previous)
     return pose, _info(iters, conv)
+
+
+#: Angle channels of each digit, and the tip point that observes them.
+_DIGIT_CHANNELS = {
+    "thumb": ("thumb.W1", "thumb.MP", "thumb.DIP"),
+    **{f: (f"{f}.MP", f"{f}.PIP", f"{f}.DIP") for f in ("index", "middle", "ring", "little")},
+}
+
+
+def hold_unseen_digits(
+    pose: Pose,
+    goals: np.ndarray,
+    table: ConstraintTable,
+    subject: Subject,
+    previous: Pose | None = None,
+) -> Pose:
+    """A digit whose tip goal is missing keeps its last seen angles (forward fill over frames).
+
+    Its angles move no goal (no spring pulls them), so the solver leaves them at its start; holding
+    the last observed values is the better guess for an occluded finger, and it changes no residual.
+    A held finger's MP is clamped into constraint 3's range given its (observed or held)
+    neighbours and its abduction into constraint 5's; a frame still infeasible after that keeps the
+    solver's angles (the observed fingers are never moved for a held one).  Frames with too few goals
+    (failed) already hold the whole previous pose.  goals: (F, 7, 3), NaN = missing.
+    """
+    a = pose.angles.copy()
+    seen = ~np.isnan(goals).any(axis=2)
+    n = len(a)
+    src = np.concatenate([previous.angles[-1:], a]) if previous is not None and len(previous) else a
+    off = len(src) - n
+    changed = np.zeros(n, dtype=bool)
+    for digit, chans in _DIGIT_CHANNELS.items():
+        tip = seen[:, POINT_INDEX[f"{digit}_tip"]]
+        known = np.concatenate([np.ones(off, dtype=bool), tip])  # `previous` counts as seen
+        idx = np.maximum.accumulate(np.where(known, np.arange(len(src)), -1))[off:]
+        hold = ~tip & (idx >= 0) & (seen.sum(1) >= MIN_GOALS)
+        if not hold.any():
+            continue
+        ci = [ANGLE_INDEX[c] for c in chans]
+        # a chain of unseen frames takes the last seen frame's (already final) angles
+        a[np.nonzero(hold)[0][:, None], ci] = src[idx[hold]][:, ci]
+        changed |= hold
+    if not changed.any():
+        return pose
+    # A held finger's MP flexion is clamped into constraint 3's range given its neighbours (the
+    # observed fingers stay as fitted), and its abduction into constraint 5's range.
+    for finger in FINGERS:
+        rows = np.nonzero(~seen[:, POINT_INDEX[f"{finger}_tip"]] & changed)[0]
+        if not rows.size:
+            continue
+        i = ANGLE_INDEX[f"{finger}.MP"]
+        lo = np.full(len(rows), table.lo[i, 0])
+        hi = np.full(len(rows), table.hi[i, 0])
+        for fa, fb, dlo, dhi in table.c3_pairs:
+            if finger == fa:
+                other = a[rows, ANGLE_INDEX[f"{fb}.MP"], 0]
+                lo, hi = np.maximum(lo, other + dlo), np.minimum(hi, other + dhi)
+            elif finger == fb:
+                other = a[rows, ANGLE_INDEX[f"{fa}.MP"], 0]
+                lo, hi = np.maximum(lo, other - dhi), np.minimum(hi, other - dlo)
+        a[rows, i, 0] = np.clip(a[rows, i, 0], lo, np.maximum(lo, hi))
+        if finger in table.c5_fingers:
+            k = C.abduction_scale(a[rows, i, 0], table.hi[i, 0])
+            a[rows, i, 2] = np.clip(a[rows, i, 2], k * table.lo[i, 2], k * table.hi[i, 2])
+    ok = C.is_feasible(a, table, subject, tol=1e-6)
+    keep = changed & ~ok
+    a[keep] = pose.angles[keep]
+    return Pose(pose.position.copy(), pose.orientation.copy(), a)
 
 
 def _rest_pose(subject: Subject, table: ConstraintTable) -> Pose:
