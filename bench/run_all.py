@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-ORDER = ["fit", "leekunii", "stb", "calib", "track", "keying", "pipeline"]
+ORDER = ["fit", "leekunii", "stb", "calib", "track", "pipeline", "keying", "longtake"]
 
 
 def machine() -> str:
