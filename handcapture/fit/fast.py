@@ -80,6 +80,10 @@ _T0 = 17  # thumb W1.x, W1.z, DIP.x (then MP.x, MP.y when not hard)
 _ABD = np.array([0, 2, 3])  # fingers that have u (index, ring, little)
 
 _OPTIONS = ("max_iterations", "tolerance")
+#: LM iteration limit.  On triangulated (noisy) takes the median frame converges in ~24 iterations
+#: and frames still creeping at 40 gain < 1e-7 in ER by going on, while a batch's slowest frames set
+#: its cost (docs/bench/fit.md): 40 keeps the chunked tracker's fit ~2x faster than 100.
+MAX_ITERATIONS = 40
 
 
 @dataclasses.dataclass
@@ -1322,7 +1326,7 @@ def _options(opts: dict) -> tuple[int, float]:
         raise InputError(
             f"unknown option {bad[0]!r} for method fast (options: {', '.join(_OPTIONS)})"
         )
-    it = int(opts.get("max_iterations", 100))
+    it = int(opts.get("max_iterations", MAX_ITERATIONS))
     tol = float(opts.get("tolerance", 1e-8))
     if it < 1 or not (0 < tol < 1):
         raise InputError("fast: max_iterations must be >= 1 and tolerance in (0, 1)")
@@ -1379,7 +1383,7 @@ def solve(
     `hold_unseen`: a digit whose tip was not seen (its angles touch no goal) keeps the angles it
     had when last seen, in this call or in `previous` (the fitted frame just before the first, e.g.
     the last frame of the previous chunk); see `hold_unseen_digits`.
-    Options: max_iterations (100), tolerance (relative cost decrease, 1e-8).
+    Options: max_iterations (MAX_ITERATIONS = 40), tolerance (relative cost decrease, 1e-8).
 
     Returns (Pose of F frames, per-frame info {"iterations": n, "converged": bool}).
     """
@@ -1586,7 +1590,7 @@ class FastFitter:
         temporal_weight: float = 0.0,
         weights: dict[str, float] | None = None,
         warm_start: bool = True,
-        max_iterations: int = 100,
+        max_iterations: int = MAX_ITERATIONS,
         tolerance: float = 1e-8,
     ) -> None:
         self.model = _Model(subject, table or default_table(), weights)
