@@ -83,22 +83,23 @@ def track_take(
     progress: Callable[[int, int], None] | None = None,
     cancel: Callable[[], bool] | None = None,
 ) -> tuple[dict, dict]:
-    """Track one take (vision.track.run_track) and write its track and points files atomically,
-    both or neither.
+    """Track one take (vision.track) and write its track and points files atomically, both or
+    neither, streaming them in flat memory (`vision.track.track_to_files`).
 
-    Returns (track dict, stats): stats has seconds per stage (decode, detect, triangulate, fit,
-    write) and the rest of run_track's numbers.  A cancelled run raises errors.Cancelled and writes
-    nothing; bad input raises InputError before anything is written.
+    Returns (track, stats): track is the track file's header with, per frame, only ``frame``,
+    ``status``, ``er`` and ``goals`` (what `take_summary` reads; the whole file is on disk); stats
+    has seconds per stage (decode, detect, triangulate, fit, write) and the rest of the run's
+    numbers.  A cancelled run raises errors.Cancelled and writes nothing; bad input raises
+    InputError before anything is written.
     """
     import argparse
 
     from .commands.common import load_subject, load_table
-    from .io.atomic import atomic_path, check_writable, write_json
-    from .io.files import points_dict
+    from .io.atomic import check_writable
     from .vision.points3d import Points3dConfig
-    from .vision.track import run_track
+    from .vision.track import TrackRun, track_to_files
 
-    for p in job.outputs():
+    for p in job.outputs():  # before any work
         check_writable(p)
     if Path(job.track_out).resolve() == Path(job.points_out).resolve():
         raise InputError("the points file and the track file must differ", path=str(job.points_out))
@@ -116,27 +117,19 @@ def track_take(
         max_reprojection_px=job.max_reprojection,
         gate_px=max(base.gate_px, 2 * job.max_reprojection),
     )
-    track, points, stats = run_track(
-        job.calib,
-        dict(job.sources),
-        job.glove,
-        subject,
-        progress,
-        cancel,
-        table=table,
-        config=cfg,
-        fps=job.fps,
+    run = TrackRun(
+        job.calib, dict(job.sources), job.glove, subject, table=table, config=cfg, fps=job.fps
     )
-    if cancel is not None and cancel():
-        raise Cancelled()
-    t0 = time.perf_counter()
-    with contextlib.ExitStack() as stack:  # both files appear together or not at all
-        t_tmp = stack.enter_context(atomic_path(job.track_out))
-        p_tmp = stack.enter_context(atomic_path(job.points_out))
-        write_json(t_tmp, track)
-        write_json(p_tmp, points_dict(points))
-    stats = dict(stats or {})
-    stats["write"] = time.perf_counter() - t0
+    frames: list[dict] = []
+
+    def keep(fr: dict) -> None:
+        frames.append({k: fr.get(k) for k in ("frame", "status", "er", "goals")})
+
+    stats = track_to_files(
+        run, job.track_out, job.points_out, progress=progress, cancel=cancel, on_frame=keep
+    )
+    stats.pop("written", None)
+    track = {"fps": run.fps, "subject": subject.summary(), "frames": frames}
     return track, stats
 
 

@@ -2,15 +2,19 @@
 
     handcapture convert --calib CALIB.toml NAME=SOURCE ... [--glove G] [--subject S] -o OUT.blend
                         [--track T.json] [--points P.json] [--export OUT.fbx|.bvh|.glb ...]
-                        [--report R.json] [--force]
+                        [--report R.json] [--force] [--resume]
     handcapture convert --batch TAKES_DIR [--calib CALIB.toml] -o OUT_DIR [--export fbx ...]
-                        [--workers N]
+                        [--workers N] [--resume]
 
 The flags are the union of `track`'s and `bake`'s (CONTRACT.md); `-o` is the .blend (for a batch,
-the output folder).  The track and points files default to OUT.track.json / OUT.points.json (with --track
-T.json: T.points.json) and the report to OUT.report.json, next to the .blend.  Every output is checked before any work and written
-atomically; existing files are replaced only with --force.  Needs bpy for the bake (the bpy module
-in .venv, or Blender itself through ``blender -b -c handcapture convert ...``).
+the output folder).  The track and points files default to OUT.track.json / OUT.points.json (with
+--track T.json: T.points.json) and the report to OUT.report.json, next to the .blend.  Every output
+is checked before any work and written to a temporary file; they all replace their targets together
+once the track, the bake and the report succeeded, so a failed, cancelled (Ctrl-C, SIGTERM) or
+killed run leaves none of them.  Existing files are replaced only with --force.  With --resume the
+track stage keeps its cache of finished frames (`track --resume`) until the whole run succeeded.
+Needs bpy for the bake (the bpy module in .venv, or Blender itself through
+``blender -b -c handcapture convert ...``).
 
 The batch form converts each sub-folder of TAKES_DIR (handcapture/batch.py describes the layout) in
 its own process, --workers at a time (default: the machine's cores); a take that fails is reported
@@ -20,6 +24,7 @@ and skipped, and the exit status is then 2.
 from __future__ import annotations
 
 from .common import add_subject_args
+from .track import RESUME_HELP
 
 
 def add_parser(sub) -> None:
@@ -64,6 +69,9 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--report", metavar="REPORT.json", help="run report (default OUT.report.json)")
     p.add_argument("--force", action="store_true", help="replace existing outputs")
+    p.add_argument(
+        "--resume", action="store_true", help=RESUME_HELP.replace("TRACK.json", "OUT.track.json")
+    )
     b = p.add_argument_group("batch")
     b.add_argument("--batch", metavar="TAKES_DIR", help="convert every take folder inside")
     b.add_argument("--workers", type=int, metavar="N", help="takes at a time (default: cores)")
@@ -118,6 +126,8 @@ def _run_batch(args) -> int:
     if args.fps is not None:
         extra += ["--fps", str(args.fps)]
     extra += ["--max-reprojection", str(args.max_reprojection)]
+    if args.resume:
+        extra += ["--resume"]
     summary = batch.run_batch(
         args.batch,
         args.output,
@@ -136,13 +146,19 @@ def _run_batch(args) -> int:
 
 
 def _run_one(args) -> int:
+    import contextlib
+    import dataclasses
     import sys
     import time
     from pathlib import Path
 
     from .. import batch
     from ..errors import InputError
-    from ..io.atomic import check_writable, write_json
+    from ..io.atomic import atomic_path, check_writable, write_json
+    from ..vision.points3d import Points3dConfig
+    from ..vision.track import TrackRun, remove_resume_cache, track_to_files
+    from .common import load_subject, load_table
+    from .track import sigterm_as_interrupt
 
     t_all = time.perf_counter()
     if not args.calib:
@@ -163,9 +179,8 @@ def _run_one(args) -> int:
     )
     report = Path(args.report) if args.report else _suffixed(out, ".report.json")
     exports = [Path(e) for e in args.export]
-    outputs = [out, track, points, report, *exports]
     seen: set = set()
-    for p in outputs:
+    for p in (out, track, points, report, *exports):
         check_writable(p)
         key = p.resolve()
         if key in seen:
@@ -174,60 +189,87 @@ def _run_one(args) -> int:
         if p.exists() and not args.force:
             raise InputError("exists (give --force to replace it)", path=str(p))
     bake = _bake_step(exports)  # fails here, before tracking, without bpy or on a bad export
-
-    job = batch.TrackJob(
-        calib=Path(args.calib),
-        sources=sources,
-        track_out=track,
-        points_out=points,
-        glove=Path(args.glove) if args.glove else None,
-        subject=Path(args.subject) if args.subject else None,
-        side=args.side,
-        dip_ratio=args.dip_ratio,
-        fps=args.fps,
-        max_reprojection=args.max_reprojection,
+    subject, table = load_subject(args), load_table(args)
+    if not (0 < args.max_reprojection < 1000):
+        raise InputError(
+            f"--max-reprojection must be a positive number of px, got {args.max_reprojection}"
+        )
+    if args.fps is not None and not (0 < args.fps < 10000):
+        raise InputError(f"--fps must be positive, got {args.fps}")
+    base = Points3dConfig()
+    cfg = dataclasses.replace(
+        base,
+        max_reprojection_px=args.max_reprojection,
+        gate_px=max(base.gate_px, 2 * args.max_reprojection),
     )
-    t_startup = time.perf_counter() - t_all  # imports (bpy) and checks
-    t0 = time.perf_counter()
-    track_dict, stats = batch.track_take(job, progress=_progress_lines("track"))
-    t_track = time.perf_counter() - t0
-    print(
-        f"convert: tracked {len(track_dict['frames'])} frames in {t_track:.2f} s", file=sys.stderr
-    )
+    light: list[dict] = []  # what the report needs of each frame (batch.take_summary)
 
-    t0 = time.perf_counter()
-    bake_seconds = bake(track, out, args)
-    t_bake = time.perf_counter() - t0
+    def on_frame(fr: dict) -> None:
+        light.append({k: fr.get(k) for k in ("frame", "status", "er", "goals")})
 
-    summary = batch.take_summary(track_dict)
-    rep = {
-        "format": batch.REPORT_FORMAT,
-        "command": "convert",
-        "inputs": {
-            "calib": str(job.calib),
-            "sources": dict(sources),
-            "glove": str(job.glove) if job.glove else None,
-            "subject": str(job.subject) if job.subject else None,
-        },
-        "outputs": {
-            "blend": str(out),
-            "track": str(track),
-            "points": str(points),
-            "exports": [str(e) for e in exports],
-        },
-        "take": summary,
-        "seconds": {
-            "startup": round(t_startup, 4),
-            "track": round(t_track, 4),
-            "track_stages": {k: round(stats[k], 4) for k in _STAGE_KEYS if k in stats},
-            "bake": round(t_bake, 4),
-            "bake_stages": {k: round(v, 4) for k, v in bake_seconds.items()},
-            "total": round(time.perf_counter() - t_all, 4),
-        },
-        "track_stats": {k: v for k, v in stats.items() if k not in _STAGE_KEYS},
-        "versions": batch.versions(),
-    }
-    write_json(report, rep)
+    # Every output is written to a temporary file and all of them replace their targets together
+    # when the stack closes, after the bake and the report: an interrupted or failed convert
+    # leaves none of them (and, with --resume, the track stage's cache).
+    with sigterm_as_interrupt(), contextlib.ExitStack() as outputs:
+        tr = TrackRun(
+            args.calib,
+            sources,
+            args.glove,
+            subject,
+            table=table,
+            config=cfg,
+            fps=args.fps,
+        )
+        t_startup = time.perf_counter() - t_all  # imports (bpy) and checks
+        t0 = time.perf_counter()
+        stats = track_to_files(
+            tr,
+            track,
+            points,
+            resume=args.resume,
+            progress=_progress_lines("track"),
+            on_frame=on_frame,
+            log=lambda line: print(f"convert: {line}", file=sys.stderr, flush=True),
+            outputs=outputs,
+        )
+        t_track = time.perf_counter() - t0
+        print(f"convert: tracked {stats['frames']} frames in {t_track:.2f} s", file=sys.stderr)
+        written = stats.pop("written")
+
+        t0 = time.perf_counter()
+        bake_seconds = bake(written["track"], track, out, args, outputs)
+        t_bake = time.perf_counter() - t0
+
+        summary = batch.take_summary({"fps": tr.fps, "frames": light})
+        rep = {
+            "format": batch.REPORT_FORMAT,
+            "command": "convert",
+            "inputs": {
+                "calib": str(args.calib),
+                "sources": dict(sources),
+                "glove": str(args.glove) if args.glove else None,
+                "subject": str(args.subject) if args.subject else None,
+            },
+            "outputs": {
+                "blend": str(out),
+                "track": str(track),
+                "points": str(points),
+                "exports": [str(e) for e in exports],
+            },
+            "take": summary,
+            "seconds": {
+                "startup": round(t_startup, 4),
+                "track": round(t_track, 4),
+                "track_stages": {k: round(stats[k], 4) for k in _STAGE_KEYS if k in stats},
+                "bake": round(t_bake, 4),
+                "bake_stages": {k: round(v, 4) for k, v in bake_seconds.items()},
+                "total": round(time.perf_counter() - t_all, 4),
+            },
+            "track_stats": {k: v for k, v in stats.items() if k not in _STAGE_KEYS},
+            "versions": batch.versions(),
+        }
+        write_json(outputs.enter_context(atomic_path(report)), rep)
+    remove_resume_cache(track)  # everything is in place: the cache is of no further use
     er_m = summary["er"].get("median")
     found = summary["markers_found"]["fraction"]
     print(
@@ -263,10 +305,12 @@ def _progress_lines(label: str):
 
 
 def _bake_step(exports):
-    """The bake stage, checked before any work: (track, blend, args) -> seconds per stage.
+    """The bake stage, checked before any work: (track file, track, blend, args, outputs stack)
+    -> seconds per stage.
 
     Needs bpy.  Does what `bake` does (commands/bake.py): a new scene with the rig and the take's
-    action, every output written to a temporary file and renamed only when all succeeded.
+    action, every output written to a temporary file on the caller's stack, renamed only when
+    everything (track, bake, report) succeeded.
     """
     from ..errors import InputError
 
@@ -286,14 +330,15 @@ def _bake_step(exports):
 
     targets = [X.check_export_path(e) for e in exports]  # unknown suffix, unwritable -> InputError
 
-    def bake(track, out, args) -> dict[str, float]:
-        import contextlib
+    def bake(track_file, track, out, args, outputs) -> dict[str, float]:
+        """Bake `track_file` (the track, maybe still a temporary file; `track` names it in
+        messages) into `out`; every output is entered on the `outputs` stack."""
         import sys
         import time
 
         t = {}
         t0 = time.perf_counter()
-        take = read_track(track)
+        take = read_track(track_file)
         subject = _subject(argparse_ns(args, track), take)
         S.reset_scene()  # the .blend holds this take only: rig (+ display) + action
         t["read"] = time.perf_counter() - t0
@@ -302,16 +347,15 @@ def _bake_step(exports):
         t["rig_and_keys"] = time.perf_counter() - t0
         for n in notes:
             print(f"convert: note: {n}", file=sys.stderr)
-        with contextlib.ExitStack() as stack:  # all outputs, or none
-            for p, fmt in targets:
-                t0 = time.perf_counter()
-                tmp = stack.enter_context(atomic_path(p, suffix=p.suffix))
-                X.write(tmp, fmt, obj, take)
-                t[f"export_{p.suffix.lower().lstrip('.')}"] = time.perf_counter() - t0
+        for p, fmt in targets:  # all outputs, or none: renamed when `outputs` closes
             t0 = time.perf_counter()
-            tmp = stack.enter_context(atomic_path(out, suffix=".blend"))
-            S.write_blend(tmp)
-            t["save_blend"] = time.perf_counter() - t0
+            tmp = outputs.enter_context(atomic_path(p, suffix=p.suffix))
+            X.write(tmp, fmt, obj, take)
+            t[f"export_{p.suffix.lower().lstrip('.')}"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        tmp = outputs.enter_context(atomic_path(out, suffix=".blend"))
+        S.write_blend(tmp)
+        t["save_blend"] = time.perf_counter() - t0
         if any(fmt == "glb" for _p, fmt in targets):
             _exit_cleanly_after_gltf()  # bpy 4.2 as a module faults at exit after a glTF export
         return t

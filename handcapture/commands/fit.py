@@ -21,12 +21,15 @@ def add_parser(sub) -> None:
 def run(args) -> int:
     import sys
 
+    from ..errors import InputError
     from ..fit import fit_take
     from ..io.atomic import check_writable
     from ..io.files import read_points, track_dict, write_track
 
     check_writable(args.output)
     take = read_points(args.points)
+    if not len(take):
+        raise InputError("no frames", path=str(args.points), where="frames")
     subject, table = load_subject(args), load_table(args)
     res = fit_take(subject, take.goals, method=args.method, table=table)
     d = track_dict(

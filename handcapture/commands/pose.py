@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from .common import add_subject_args, load_subject, load_table
 
+#: Frames of a motion, at most (the whole track is built in memory).
+MAX_FRAMES = 100_000
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
@@ -43,6 +46,10 @@ def run(args) -> int:
     fps, frames = args.fps, None
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames must be at least 1, got {args.frames}")
+    if args.frames is not None and args.frames > MAX_FRAMES:
+        raise InputError(f"--frames must be at most {MAX_FRAMES}, got {args.frames}")
+    if not (0 < args.fps < 10000):
+        raise InputError(f"--fps must be a positive number, got {args.fps}")
     if args.pose:
         if args.pose in poses.MOTIONS:
             pose = poses.motion(args.pose, args.frames or 30, subject, table)

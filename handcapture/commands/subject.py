@@ -55,7 +55,7 @@ def run(args) -> int:
     from ..hand.measure import subject_from_joints
     from ..hand.model import subject_from_size
     from ..io.atomic import check_writable
-    from ..io.files import write_subject
+    from ..io.files import HAND_SIZE_MM, write_subject
 
     check_writable(args.output)
     if args.joints:
@@ -63,6 +63,13 @@ def run(args) -> int:
             raise InputError("give either --joints or --hand-length/--hand-breadth, not both")
         joints = _joints_from_json(args.joints)
         s = subject_from_joints(joints, args.side, where=args.joints)
+        lo, hi = HAND_SIZE_MM
+        if not (lo <= s.length_mm <= hi and lo <= s.breadth_mm <= hi):  # as read_subject checks
+            raise InputError(
+                f"the joints give a hand {s.length_mm:.4g} x {s.breadth_mm:.4g} mm, outside "
+                f"{lo:g}-{hi:g} mm (are they in mm?)",
+                path=args.joints,
+            )
         note = f"measured from {len(joints)} frame(s) of 21 joints in {args.joints}"
     else:
         if args.hand_length is None or args.hand_breadth is None:

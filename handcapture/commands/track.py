@@ -2,7 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
+
 from .common import add_subject_args, load_subject, load_table
+
+RESUME_HELP = (
+    "keep a cache of the frames already tracked (.TRACK.json.partial.jsonl beside the track "
+    "file, appended every 32 frames); after an interruption (Ctrl-C, a kill, a crash) the same "
+    "command with --resume skips the frames in the cache and writes exactly what an "
+    "uninterrupted run writes.  A cache made from other inputs (calibration, images, glove, "
+    "subject, options or handcapture version) is not used.  The cache is removed after success"
+)
 
 
 def add_parser(sub) -> None:
@@ -33,6 +44,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("-o", "--output", required=True, metavar="TRACK.json")
     p.add_argument("--points", metavar="PATH", help="points file (default TRACK.points.json)")
+    p.add_argument("--resume", action="store_true", help=RESUME_HELP)
     p.set_defaults(run=run)
 
 
@@ -52,18 +64,37 @@ def parse_views(items: list[str]) -> dict[str, str]:
     return out
 
 
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """While a long run lasts, SIGTERM (a kill, a farm's time-out) stops it as Ctrl-C does: the
+    temporary files are removed, nothing is half-written, exit status 130 (errors.Cancelled)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def run(args) -> int:
-    import contextlib
+    import collections
     import dataclasses
-    import json
     import sys
     from pathlib import Path
 
     from ..errors import InputError
-    from ..io.atomic import _clean, atomic_path, check_writable
-    from ..io.files import points_dict
+    from ..io.atomic import check_writable
     from ..vision.points3d import Points3dConfig
-    from ..vision.track import default_points_path, run_track
+    from ..vision.track import TrackRun, default_points_path, remove_resume_cache, track_to_files
     from .common import progress
 
     out = check_writable(args.output)
@@ -91,27 +122,33 @@ def run(args) -> int:
             bar = progress(iter(range(total)), total, "track")
         next(bar, None)
 
-    track, take, stats = run_track(
-        args.calib, views, args.glove, subject, on_progress, table=table, config=cfg, fps=args.fps
-    )
+    status: collections.Counter[str] = collections.Counter()
+
+    def on_frame(fr: dict) -> None:
+        status[fr["status"]] += 1
+
+    with sigterm_as_interrupt():
+        tr = TrackRun(args.calib, views, args.glove, subject, table=table, config=cfg, fps=args.fps)
+        stats = track_to_files(
+            tr,
+            out,
+            pts,
+            resume=args.resume,
+            progress=on_progress,
+            on_frame=on_frame,
+            log=lambda line: print(f"track: {line}", file=sys.stderr, flush=True),
+        )
+    remove_resume_cache(out)  # done: a cache for this output is of no further use
     if bar is not None:
         for _ in bar:
             pass
-    # Both files appear together or not at all.
-    with contextlib.ExitStack() as stack:
-        t_tmp = stack.enter_context(atomic_path(out))
-        p_tmp = stack.enter_context(atomic_path(pts))
-        for path, data in ((t_tmp, track), (p_tmp, points_dict(take))):
-            text = json.dumps(_clean(data), indent=1, ensure_ascii=False, allow_nan=False)
-            Path(path).write_text(text + "\n", encoding="utf-8")
-    status = [f["status"] for f in track["frames"]]
     n = stats["frames"]
     for line in stats["missing"]:
         print(f"track: {line}", file=sys.stderr)
     print(
         f"track: {n} frames from {len(stats['cameras'])} cameras in {stats['seconds']:.2f} s "
-        f"({stats['pairs_per_s']:,.0f} frames/s); {status.count('ok')} ok, "
-        f"{status.count('predicted')} predicted, {status.count('failed')} failed; "
+        f"({stats['pairs_per_s']:,.0f} frames/s); {status['ok']} ok, "
+        f"{status['predicted']} predicted, {status['failed']} failed; "
         f"points left out: {stats['dropped']} over {args.max_reprojection:g} px reprojection, "
         f"{stats['partial']} partly hidden, {stats['ambiguous']} ambiguous; "
         f"wrote {out} and {pts}",

@@ -17,10 +17,12 @@ def hand_frames(joints: np.ndarray, side: str = "right") -> np.ndarray:
     j = np.asarray(joints, dtype=float)
     w = j[:, JOINT_INDEX["wrist"]]
     y = j[:, JOINT_INDEX["middle_mp"]] - w
-    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):  # coincident joints: the caller says so
+        y /= np.linalg.norm(y, axis=1, keepdims=True)
     radial = j[:, JOINT_INDEX["index_mp"]] - j[:, JOINT_INDEX["little_mp"]]
     z = np.cross(radial, y) if side == "right" else np.cross(y, radial)
-    z /= np.linalg.norm(z, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        z /= np.linalg.norm(z, axis=1, keepdims=True)
     x = np.cross(y, z)
     return np.stack([x, y, z], axis=2)
 

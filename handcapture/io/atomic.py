@@ -101,6 +101,10 @@ def read_json(path: str | os.PathLike, *, allow_nonfinite: bool = False) -> Any:
         )
     except UnicodeDecodeError:
         raise InputError("not UTF-8 text", path=str(p)) from None
+    except RecursionError:
+        raise InputError(
+            "not valid JSON for this program (nested too deeply)", path=str(p)
+        ) from None
     except json.JSONDecodeError as e:
         raise InputError(
             f"not valid JSON (line {e.lineno}, column {e.colno}: {e.msg})", path=str(p)

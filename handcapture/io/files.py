@@ -31,6 +31,8 @@ from .atomic import read_json, write_json, write_text
 POINTS_FORMAT = "handcapture.points/1"
 TRACK_FORMAT = "handcapture.track/1"
 STATUSES = ("ok", "predicted", "failed")
+#: Hand length and breadth a subject may have, mm (as `handcapture subject` accepts).
+HAND_SIZE_MM = (30.0, 400.0)
 
 
 def _vec3(v: Any, path: str, where: str) -> np.ndarray:
@@ -40,10 +42,13 @@ def _vec3(v: Any, path: str, where: str) -> np.ndarray:
         or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v)
     ):
         raise InputError(f"expected three numbers, got {v!r}"[:200], path=path, where=where)
-    a = np.asarray(v, dtype=float)
+    try:
+        a = np.asarray(v, dtype=float)
+    except OverflowError:  # a JSON integer of hundreds of digits
+        a = np.full(3, np.inf)
     if not np.all(np.isfinite(a)) or np.any(np.abs(a) > 1e7):
         raise InputError(
-            f"expected three finite numbers (|x| < 1e7 mm), got {v!r}", path=path, where=where
+            f"expected three finite numbers (|x| < 1e7 mm), got {v!r}"[:200], path=path, where=where
         )
     return a
 
@@ -55,6 +60,12 @@ def _frames_list(data: Any, path: str, fmt: str) -> list:
         raise InputError(
             f"format is {data['format']!r}, expected {fmt!r}", path=path, where="format"
         )
+    # the numbers are read as mm and degrees: a file that says otherwise would be misread
+    for key, unit in (("units", "mm"), ("angle_units", "deg")):
+        if key in data and data[key] != unit:
+            raise InputError(
+                f"{key} is {data[key]!r}, expected {unit!r}"[:200], path=path, where=key
+            )
     frames = data.get("frames")
     if not isinstance(frames, list):
         raise InputError("missing 'frames' (a list)", path=path, where="frames")
@@ -75,6 +86,10 @@ def _frame_no(fr: Any, i: int, path: str, seen: set) -> int:
     if not isinstance(n, int) or isinstance(n, bool):
         raise InputError(
             f"frame number must be an integer, got {n!r}", path=path, where=f"frames[{i}].frame"
+        )
+    if not (-(2**31) <= n < 2**31):
+        raise InputError(
+            f"frame number out of range, got {n!r}"[:200], path=path, where=f"frames[{i}].frame"
         )
     if n in seen:
         raise InputError("duplicate frame number", path=path, where=f"frame {n}")
@@ -305,9 +320,16 @@ _SEGMENTS = {
 }
 
 
+def _isfinite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond any float (TOML and JSON readers allow them)
+        return False
+
+
 def _num(v: Any, path: str, where: str, positive: bool = False) -> float:
-    if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-        raise InputError(f"expected a number, got {v!r}", path=path, where=where)
+    if not isinstance(v, int | float) or isinstance(v, bool) or not _isfinite(v):
+        raise InputError(f"expected a number, got {v!r}"[:200], path=path, where=where)
     if positive and not (0 < v < 1e4):
         raise InputError(
             f"must be a positive length in mm (< 10 m), got {v!r}", path=path, where=where
@@ -315,10 +337,19 @@ def _num(v: Any, path: str, where: str, positive: bool = False) -> float:
     return float(v)
 
 
-def _numvec(v: Any, n: int, path: str, where: str, positive: bool = False) -> tuple[float, ...]:
+def _numvec(
+    v: Any, n: int, path: str, where: str, positive: bool = False, limit: float = 1e4
+) -> tuple[float, ...]:
+    """n numbers, each finite with |x| <= limit (positive: 0 < x < 1e4)."""
     if not isinstance(v, list) or len(v) != n:
-        raise InputError(f"expected a list of {n} numbers, got {v!r}", path=path, where=where)
-    return tuple(_num(x, path, f"{where}[{i}]", positive) for i, x in enumerate(v))
+        raise InputError(f"expected a list of {n} numbers, got {v!r}"[:200], path=path, where=where)
+    out = tuple(_num(x, path, f"{where}[{i}]", positive) for i, x in enumerate(v))
+    for i, x in enumerate(out):
+        if abs(x) > limit:
+            raise InputError(
+                f"must be within +-{limit:g}, got {x:g}", path=path, where=f"{where}[{i}]"
+            )
+    return out
 
 
 def read_subject(path: str | Path) -> Subject:
@@ -348,10 +379,18 @@ def read_subject(path: str | Path) -> Subject:
         raise InputError("needs length_mm and breadth_mm", path=p, where="hand")
     hl = _num(hand["length_mm"], p, "hand.length_mm", True)
     hb = _num(hand["breadth_mm"], p, "hand.breadth_mm", True)
+    for k, v in (("length_mm", hl), ("breadth_mm", hb)):
+        if not (HAND_SIZE_MM[0] <= v <= HAND_SIZE_MM[1]):
+            raise InputError(
+                f"must be between {HAND_SIZE_MM[0]:g} and {HAND_SIZE_MM[1]:g} mm, got {v:g} "
+                "(lengths are in mm)",
+                path=p,
+                where=f"hand.{k}",
+            )
     base = subject_from_size(hl, hb, side)
     mount = base.thumb_mount
     if "thumb_mount_deg" in hand:
-        mount = _numvec(hand["thumb_mount_deg"], 3, p, "hand.thumb_mount_deg")
+        mount = _numvec(hand["thumb_mount_deg"], 3, p, "hand.thumb_mount_deg", limit=360)
     digits = dict(base.digits)
     fingers = data.get("fingers", {})
     if not isinstance(fingers, dict):
@@ -369,11 +408,16 @@ def read_subject(path: str | Path) -> Subject:
             if k not in ("base_mm", "lengths_mm", "rest_deg"):
                 raise InputError(f"unknown key {k!r}", path=p, where=where)
         digits[name] = Digit(
-            _numvec(spec["base_mm"], 3, p, f"{where}.base_mm") if "base_mm" in spec else d.base,
-            _numvec(spec["lengths_mm"], 3, p, f"{where}.lengths_mm", True)
+            # a joint lies within the hand (mm); a segment is shorter than a hand; angles in degrees
+            _numvec(spec["base_mm"], 3, p, f"{where}.base_mm", limit=HAND_SIZE_MM[1])
+            if "base_mm" in spec
+            else d.base,
+            _numvec(spec["lengths_mm"], 3, p, f"{where}.lengths_mm", True, limit=HAND_SIZE_MM[1])
             if "lengths_mm" in spec
             else d.lengths,
-            _numvec(spec["rest_deg"], 3, p, f"{where}.rest_deg") if "rest_deg" in spec else d.rest,
+            _numvec(spec["rest_deg"], 3, p, f"{where}.rest_deg", limit=360)
+            if "rest_deg" in spec
+            else d.rest,
         )
     offsets = dict(DEFAULT_MARKER_OFFSETS)
     markers = data.get("markers", {})

@@ -554,7 +554,7 @@ def _numbers(v: Any, shape: tuple[int, ...], path: str, where: str) -> np.ndarra
     """A finite float array of `shape` from nested lists, else InputError naming `where`."""
     try:
         a = np.array(v, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # not numbers, ragged, or beyond a float
         raise InputError(
             f"expected numbers of shape {shape}, got {v!r}"[:200], path=path, where=where
         ) from None
@@ -576,7 +576,10 @@ def _check_intrinsics(K: np.ndarray, path: str, where: str) -> None:
 
 def _rotation(v: Any, path: str, where: str) -> np.ndarray:
     """Rodrigues (3,) or a (3, 3) rotation matrix -> (3,) Rodrigues."""
-    a = np.array(v, dtype=float) if not isinstance(v, str) else np.array([])
+    try:
+        a = np.array(v, dtype=float) if not isinstance(v, str) else np.array([])
+    except (TypeError, ValueError, OverflowError):
+        a = np.array([])  # _numbers below says what is wrong
     if a.size == 9:
         R = _numbers(a.reshape(3, 3), (3, 3), path, where)
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-5) or np.linalg.det(R) < 0:
@@ -596,9 +599,11 @@ def _camera_from_table(key: str, tab: dict, path: str) -> Camera:
     if tab.get("fisheye", False):
         raise InputError("fisheye cameras are not supported", path=path, where=f"{w} fisheye")
     size = _numbers(tab["size"], (2,), path, f"{w} size")
-    if np.any(size <= 0) or np.any(size != np.round(size)):
+    if np.any(size <= 0) or np.any(size > 1e6) or np.any(size != np.round(size)):
         raise InputError(
-            f"size must be two positive integers, got {tab['size']!r}", path=path, where=f"{w} size"
+            f"size must be two positive integers (px, at most 1e6), got {tab['size']!r}"[:200],
+            path=path,
+            where=f"{w} size",
         )
     K = _numbers(tab["matrix"], (3, 3), path, f"{w} matrix")
     _check_intrinsics(K, path, f"{w} matrix")

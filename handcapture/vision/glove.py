@@ -271,11 +271,18 @@ _SHARED_KEYS = {"markers", "ambiguity"}
 _TOP_KEYS = {"format", "markers", "skin", "shared"}
 
 
+def _finite(v: int | float) -> bool:
+    try:
+        return math.isfinite(v)
+    except OverflowError:  # an integer beyond any float (tomllib reads them)
+        return False
+
+
 def _number(v: Any, p: str, where: str, lo: float, hi: float) -> float:
-    if not isinstance(v, int | float) or isinstance(v, bool) or not math.isfinite(v):
-        raise InputError(f"expected a number, got {v!r}", path=p, where=where)
+    if not isinstance(v, int | float) or isinstance(v, bool) or not _finite(v):
+        raise InputError(f"expected a number, got {v!r}"[:200], path=p, where=where)
     if not (lo <= v <= hi):
-        raise InputError(f"must be between {lo:g} and {hi:g}, got {v!r}", path=p, where=where)
+        raise InputError(f"must be between {lo:g} and {hi:g}, got {v!r}"[:200], path=p, where=where)
     return float(v)
 
 

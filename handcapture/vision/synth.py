@@ -213,6 +213,8 @@ def _resample(pose: Pose, n: int, subject: Subject, table) -> Pose:
 #: of the feasible space.  1 is the whole space; much beyond 0.5, curled fingers hide their caps
 #: from cameras behind the hand most of the time.
 RANDOM_AMOUNT = 0.5
+#: Frames of a synthetic take, at most (its poses and kinematics are built in memory first).
+MAX_FRAMES = 100_000
 
 
 def random_motion(
@@ -267,6 +269,8 @@ def motion_pose(
     rng = np.random.default_rng([seed, 1])
     if frames is not None and frames < 1:
         raise InputError(f"--frames must be at least 1, got {frames}")
+    if frames is not None and frames > MAX_FRAMES:
+        raise InputError(f"--frames must be at most {MAX_FRAMES}, got {frames}")
     if kind == "spell" and arg:
         pose = P.spell(arg, subject, table=table)
         return _resample(pose, frames, subject, table) if frames else pose
@@ -986,9 +990,9 @@ def render_take(
     `progress(done, total)` is called after each frame; `cancel()` returning True raises
     `errors.Cancelled`.
     """
-    if fps <= 0:
+    if not (0 < fps < 10000):  # also NaN
         raise InputError(f"--fps must be positive, got {fps}")
-    if noise < 0 or blur < 0 or not (0 <= lighting <= 1):
+    if not (noise >= 0 and blur >= 0 and 0 <= lighting <= 1):  # also NaN
         raise InputError("--noise and --blur must be >= 0 and --lighting between 0 and 1")
     if ext not in ("png", "jpg"):
         raise InputError(f"--ext must be png or jpg, not {ext!r}")
