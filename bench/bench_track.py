@@ -33,7 +33,7 @@ from handcapture.fit.metrics import angle_errors  # noqa: E402
 from handcapture.hand.model import ANGLE_NAMES, FINGERS, Pose  # noqa: E402
 from handcapture.vision.sources import open_sources, pair_frames  # noqa: E402
 from handcapture.vision.synth import render_take  # noqa: E402
-from handcapture.vision.track import STAGES, run_track  # noqa: E402
+from handcapture.vision.track import FIT_CHUNK, STAGES, run_track  # noqa: E402
 
 OUT = ROOT / "docs" / "bench" / "track.md"
 
@@ -157,7 +157,7 @@ def report(rows: list[dict], speed: list, quick: bool) -> str:
         "`bench/bench_track.py`: takes rendered by `handcapture synth` (640x480, two cameras about "
         "0.5 m from the hand with a 15 cm baseline, JPEG q95; `random` wanders through the feasible "
         "pose space, `spell:WORD` fingerspells), then `track` (detect, identify and triangulate, "
-        "fit with the `fast` method in chunks of 32 frames, or frame by frame with `FastFitter` "
+        f"fit with the `fast` method in chunks of {FIT_CHUNK} frames, or frame by frame with `FastFitter` "
         "where the row says so).  A marker is *visible* when half its face-on area shows, "
         "unoccluded, in a camera; *found* counts the markers visible in both cameras that `track` "
         "reported.  A *swap* is a reported point nearer another marker's truth than its own.  "

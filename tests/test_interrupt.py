@@ -2,7 +2,7 @@
 output, and `--resume` continues a long take from the cache of finished frames, writing the same
 bytes as an uninterrupted run (vision/track.py, "resume cache").
 
-The long take is 40 rendered frames (320x240, two cameras) repeated to 300 by symbolic links, a
+The long take is 40 rendered frames (320x240, two cameras) repeated to 450 by symbolic links, a
 few seconds of tracking; runs are separate processes (`python -m handcapture`), signalled once
 they are tracking (a progress line, or chunks in the cache).
 """
@@ -19,9 +19,15 @@ from pathlib import Path
 
 import pytest
 
-from handcapture.vision.track import CACHE_FORMAT, TrackRun, resume_cache_path, track_to_files
+from handcapture.vision.track import (
+    CACHE_FORMAT,
+    FIT_CHUNK,
+    TrackRun,
+    resume_cache_path,
+    track_to_files,
+)
 
-FRAMES = 300
+FRAMES = 450
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +134,7 @@ def test_resume_after_a_kill_gives_the_same_bytes(long_take, reference, tmp_path
     out = tmp_path / "o.json"
     cache = resume_cache_path(out)
     p = _start(_track_argv(long_take, out, "--resume"))
-    _wait_for_chunks(p, cache, 3)
+    _wait_for_chunks(p, cache, 2)
     p.kill()
     _finish(p)
     assert not out.exists() and cache.exists()
@@ -139,7 +145,7 @@ def test_resume_after_a_kill_gives_the_same_bytes(long_take, reference, tmp_path
     resumed = [ln for ln in r.stderr.splitlines() if "resuming from" in ln]
     assert len(resumed) == 1, r.stderr
     done = int(resumed[0].split(": ")[-1].split(" of ")[0])
-    assert 3 * 32 <= done < FRAMES and f"of {FRAMES} frames" in resumed[0]
+    assert 2 * FIT_CHUNK <= done < FRAMES and f"of {FRAMES} frames" in resumed[0]
     assert out.read_bytes() == reference[0]
     assert (tmp_path / "o.points.json").read_bytes() == reference[1]
     assert sorted(os.listdir(tmp_path)) == ["o.json", "o.points.json"]  # the cache is gone
@@ -165,7 +171,7 @@ def test_convert_interrupted_and_resumed(long_take, reference, tmp_path):
     ]
     cache = resume_cache_path(tmp_path / "take.track.json")
     p = _start(argv)
-    _wait_for_chunks(p, cache, 2)
+    _wait_for_chunks(p, cache, 1)
     p.send_signal(signal.SIGINT)
     status, err = _finish(p)
     assert status == 130, err

@@ -9,7 +9,7 @@ from .common import add_subject_args, load_subject, load_table
 
 RESUME_HELP = (
     "keep a cache of the frames already tracked (.TRACK.json.partial.jsonl beside the track "
-    "file, appended every 32 frames); after an interruption (Ctrl-C, a kill, a crash) the same "
+    "file, appended every 128 frames); after an interruption (Ctrl-C, a kill, a crash) the same "
     "command with --resume skips the frames in the cache and writes exactly what an "
     "uninterrupted run writes.  A cache made from other inputs (calibration, images, glove, "
     "subject, options or handcapture version) is not used.  The cache is removed after success"

@@ -62,7 +62,7 @@ from .sources import FrameSource, open_sources, pair_frames
 
 STAGES = ("decode", "detect", "triangulate", "fit")
 #: Frames fitted together by `fit.fast.solve` (1: `FastFitter` frame by frame).
-FIT_CHUNK = 32
+FIT_CHUNK = 128
 #: First line of a resume cache / spool file (then one `TrackChunk` per line).
 CACHE_FORMAT = "handcapture.track-cache/1"
 #: Fitted chunks waiting to be handed on before the reader waits for the fit (bounds memory).
@@ -198,6 +198,19 @@ def _detect_all(
     return [None if f is None else f.result() for f in futs]
 
 
+def _pose_state(p: Pose) -> dict[str, list]:
+    """One fitted frame as plain lists (JSON floats round-trip exactly), for the resume cache."""
+    return {
+        "position": p.position.tolist(),
+        "orientation": p.orientation.tolist(),
+        "angles": p.angles.tolist(),
+    }
+
+
+def _pose_from_state(d: Mapping[str, Any]) -> Pose:
+    return Pose(np.asarray(d["position"]), np.asarray(d["orientation"]), np.asarray(d["angles"]))
+
+
 def _canon(obj: Any) -> Any:
     """A JSON-ready canonical form for hashing (floats exact by repr, arrays as lists)."""
     if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
@@ -263,7 +276,7 @@ class TrackRun:
         config: Points3dConfig | None = None,
         fps: float | None = None,
         prefetch: int = 2,
-        workers: int = 2,
+        workers: int = 1,
         fit_chunk: int = FIT_CHUNK,
     ):
         group, calib_path = _load_group(calib)
@@ -328,19 +341,22 @@ class TrackRun:
         frames are decoded but not detected, triangulated or fitted again, and the pipeline
         continues from the state stored with the last one.  Returns the stats (`run_track`).
         """
-        from ..fit.fast import FastFitter
+        from ..fit.fast import FastFitter, hold_unseen_digits
         from ..fit.fast import solve as fast_solve
 
         subject, table, names, step = self.subject, self.table, self.names, self.fit_chunk
         tri = PointTriangulator(self.group, POINT_NAMES, self.config)
         fitter = FastFitter(subject, table) if step <= 1 else None
         context: list[np.ndarray] = []  # the last complete frame's goals, for the next chunk
+        previous: list[Pose] = []  # the previous chunk's last fitted frame (unseen digits hold it)
         skip = [int(n) for c in done for n in c.numbers]
         if done:
             if done[-1].state is None:
                 raise ValueError("the chunks carry no state to resume from")
             _set_tri_state(tri, done[-1].state["tri"])
             context[:] = [np.asarray(g, dtype=float) for g in done[-1].state["context"]]
+            if done[-1].state.get("previous"):
+                previous[:] = [_pose_from_state(done[-1].state["previous"])]
         times = dict.fromkeys(STAGES, 0.0)
         fit_time = [0.0]
 
@@ -351,16 +367,26 @@ class TrackRun:
                 out = [fitter.step(g) for g in goals]
             else:
                 g = np.stack(context + goals)
-                pose, info = fast_solve(subject, g, table)
+                pose, info = fast_solve(subject, g, table, hold_unseen=False)
                 k = len(context)
-                out = [(pose[i], info[i]) for i in range(k, len(g))]
+                # unseen digits hold their last seen angles, across chunk boundaries too (the
+                # context frame is an earlier frame fitted again, so it is left out of the hold)
+                mine = hold_unseen_digits(
+                    pose[k:], g[k:], table, subject, previous[0] if previous else None
+                )
+                out = [(mine[i], info[k + i]) for i in range(len(goals))]
+                previous[:] = [mine[len(goals) - 1 :]]
                 full = [i for i, x in enumerate(goals) if np.isfinite(x).all()]
                 if full:
                     context[:] = [goals[full[-1]]]
             fit_time[0] += time.perf_counter() - t
             state = None
             if fitter is None:
-                state = {"tri": pend["tri"], "context": [c.tolist() for c in context]}
+                state = {
+                    "tri": pend["tri"],
+                    "context": [c.tolist() for c in context],
+                    "previous": _pose_state(previous[0]),
+                }
             on_chunk(
                 TrackChunk(
                     np.asarray(pend["numbers"], dtype=int),
@@ -542,7 +568,7 @@ def run_track(
     config: Points3dConfig | None = None,
     fps: float | None = None,
     prefetch: int = 2,
-    workers: int = 2,
+    workers: int = 1,
     fit_chunk: int = FIT_CHUNK,
 ) -> tuple[dict, PointsTake, dict[str, Any]]:
     """Track a take: {camera name: source spec} -> (track dict, points take, stats), in memory.
