@@ -84,14 +84,13 @@ def run(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() != ".blend":
         raise InputError("expected a .blend file name", path=str(out))
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        raise InputError(
-            "bake needs Blender's Python module bpy, which is not installed here: "
-            "pip install bpy==5.0.1 (Python 3.11), or run inside Blender: "
-            "blender --background --command handcapture bake ..."
-        ) from None
+    from ..blender.session import require_bpy
+
+    require_bpy(
+        "bake needs Blender's Python module bpy, which is not installed here: "
+        "pip install bpy==5.0.1 (Python 3.11), or run inside Blender: "
+        "blender --background --command handcapture bake ..."
+    )
     from ..blender import export as E
     from ..blender import keying as K
     from ..blender import scene as S
@@ -140,21 +139,6 @@ def run(args) -> int:
 
 
 def _exit_cleanly_after_gltf() -> None:
-    """bpy < 5.0 as a Python module faults (4.2) or hangs (4.5) at interpreter exit after a glTF
-    export (../shared/design/BLENDER.md): once every output is written, end the process at exit
-    with the success status instead.  Not inside Blender itself, which exits on its own."""
-    import atexit
-    import os
-    import sys
+    from ..blender.session import exit_cleanly_after_gltf
 
-    import bpy
-
-    if tuple(bpy.app.version) >= (5, 0, 0) or bpy.app.binary_path:
-        return
-
-    def _exit() -> None:
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
-
-    atexit.register(_exit)  # after bpy's own handlers were registered, so it runs before them
+    exit_cleanly_after_gltf()

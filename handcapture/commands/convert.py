@@ -312,15 +312,13 @@ def _bake_step(exports):
     action, every output written to a temporary file on the caller's stack, renamed only when
     everything (track, bake, report) succeeded.
     """
-    from ..errors import InputError
 
-    try:
-        import bpy  # noqa: F401
-    except ImportError:
-        raise InputError(
-            "the bake stage needs Blender: install the bpy module (pip install bpy==5.0.1) or run "
-            "`blender --background --command handcapture convert ...` with the extension enabled"
-        ) from None
+    from ..blender.session import require_bpy
+
+    require_bpy(
+        "the bake stage needs Blender: install the bpy module (pip install bpy==5.0.1) or run "
+        "`blender --background --command handcapture convert ...` with the extension enabled"
+    )
     from ..blender import export as X
     from ..blender import keying as K
     from ..blender import scene as S

@@ -24,6 +24,7 @@ the take.  Bad input -> InputError naming the camera and the frame or file.
 
 from __future__ import annotations
 
+import abc
 import glob as _glob
 import os
 import queue
@@ -77,7 +78,7 @@ def _decode(path: Path, camera: str, frame: int) -> np.ndarray:
     return img
 
 
-class _Reader:
+class _Reader(abc.ABC):
     """Decodes full frames of one file/folder; shared by the views of a side-by-side source."""
 
     kind: str
@@ -86,14 +87,17 @@ class _Reader:
     size: tuple[int, int]
     fps: float | None
 
+    @abc.abstractmethod
     def numbers(self) -> list[int]:
-        raise NotImplementedError
+        """The frame numbers this reader holds, in order."""
 
+    @abc.abstractmethod
     def iterate(self) -> Iterator[tuple[int, np.ndarray]]:
-        raise NotImplementedError
+        """Stream (frame number, BGR image), one frame in memory at a time."""
 
+    @abc.abstractmethod
     def read(self, frame: int) -> np.ndarray:
-        raise NotImplementedError
+        """One frame by number."""
 
 
 class _ImageFiles(_Reader):
