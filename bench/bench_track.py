@@ -197,8 +197,8 @@ def report(rows: list[dict], speed: list, quick: bool) -> str:
         f"Speed on {os.cpu_count()} cores ({cpu}; load average {load:.1f} at the end of the run, "
         "shared machine): `run_track` wall clock, decoding included; *decode* pairs and decodes the "
         "same files and does nothing else (the floor).  Stage columns are seconds per pair summed "
-        "per stage (decode = time waiting for the next decoded pair; detection runs two images at "
-        "once and the fit runs in its own thread, so stages overlap).",
+        "per stage (decode = time waiting for the next decoded pair; detection runs in the reading "
+        "thread and the fit in its own thread, so stages overlap).",
         "",
         "| take | format | track pairs/s | decode-only pairs/s | track / decode | "
         + " | ".join(f"{s} ms/pair" for s in STAGES)
