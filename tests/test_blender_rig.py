@@ -270,7 +270,7 @@ def test_display_mesh_is_skinned_and_carries_the_glove_colours():
     colours, _area, _src = R.marker_colours()
     mats = {m.name: m for m in mesh.data.materials}
     red = np.array(mats["handcapture marker thumb_tip.R"].diffuse_color[:3])
-    want = R._srgb_to_linear(np.array(colours["thumb_tip"]))
+    want = R.srgb_to_linear(np.array(colours["thumb_tip"]))
     assert np.abs(red - want).max() < 1e-6
     assert red[0] > 0.5 and red[1] < 0.1  # the paper's red thumb
 

@@ -680,21 +680,19 @@ def key_mapped(obj, take, mapping: dict[str, str], side: str, name: str):
     from ..hand.model import ANGLE_INDEX, euler_matrix
     from . import keying as K
     from . import rig as R
-    from . import scene as S
 
-    order = np.argsort(take.frames, kind="stable")
-    frames = take.frames[order].astype(float)
-    linear, constant = K._interp_value("LINEAR"), K._interp_value("CONSTANT")
-    curves = []
+    curves = []  # values in the take's frame order; write_take_action sorts by frame
     for ch, bone in mapping.items():
         pb = obj.pose.bones[bone]
-        ang = np.radians(take.pose.angles[order, ANGLE_INDEX[ch]] * R.channel_signs(side, ch))
+        ang = np.radians(take.pose.angles[:, ANGLE_INDEX[ch]] * R.channel_signs(side, ch))
         path = f'pose.bones["{bpy.utils.escape_identifier(bone)}"]'
         mode = pb.rotation_mode
         if mode == "XYZ":
             curves += [(f"{path}.rotation_euler", j, bone, ang[:, j]) for j in range(3)]
         elif mode == "QUATERNION":
-            q = _quat_from_matrix(euler_matrix(ang))
+            order = np.argsort(take.frames, kind="stable")  # hemisphere continuity in frame order
+            q = np.empty((len(ang), 4))
+            q[order] = _quat_from_matrix(euler_matrix(ang[order]))
             curves += [(f"{path}.rotation_quaternion", j, bone, q[:, j]) for j in range(4)]
         elif mode == "AXIS_ANGLE":
             from ..errors import InputError
@@ -703,48 +701,14 @@ def key_mapped(obj, take, mapping: dict[str, str], side: str, name: str):
                 f"bone {bone!r} uses axis-angle rotation: set it to XYZ Euler or quaternion"
             )
         else:
+            order = np.argsort(take.frames, kind="stable")  # Euler continuity in frame order
             prev, vals = None, np.empty_like(ang)
-            for i, m in enumerate(euler_matrix(ang)):
-                e = (
-                    Matrix(m.tolist()).to_euler(mode, prev)
-                    if prev
-                    else Matrix(m.tolist()).to_euler(mode)
-                )
+            for i in order:
+                m = Matrix(euler_matrix(ang[i]).tolist())
+                e = m.to_euler(mode, prev) if prev else m.to_euler(mode)
                 vals[i], prev = tuple(e), e
             curves += [(f"{path}.rotation_euler", j, bone, vals[:, j]) for j in range(3)]
-    quality = K._quality(take)
-    ad = obj.animation_data
-    prev_action = ad.action if ad else None
-    prev_slot = getattr(ad, "action_slot", None) if ad else None
-    action, slot = K._new_action(obj, name)
-    try:
-        mk = K._CurveMaker(action, slot)
-        for p, index, group, vals in curves:
-            K._write_keys(mk.new(p, index, group), frames, vals, linear)
-        for prop, vals in quality.items():
-            if prop not in obj:
-                obj[prop] = 0.0
-            v = vals[order]
-            ok = np.isfinite(v)
-            interp = constant if prop in (K.STATUS_PROP, K.SEEN_PROP) else linear
-            K._write_keys(mk.new(f'["{prop}"]', 0, "quality"), frames[ok], v[ok], interp)
-        ad = obj.animation_data or obj.animation_data_create()
-        ad.action = action
-        if slot is not None:
-            ad.action_slot = slot
-    except BaseException:
-        if obj.animation_data is not None:
-            obj.animation_data.action = prev_action
-            if slot is not None and prev_slot is not None:
-                obj.animation_data.action_slot = prev_slot
-        bpy.data.actions.remove(action)
-        raise
-    scene = bpy.context.scene
-    S.set_fps(scene, take.fps)
-    S.set_frame_range(scene, int(frames[0]), int(frames[-1]))
-    K.mark_bad_frames(scene, take.frames[order], [take.status[i] for i in order])
-    scene.frame_set(int(frames[0]))
-    return action
+    return K.write_take_action(obj, take, curves, name=name)
 
 
 def _export_target(context):

@@ -74,11 +74,11 @@ from ..vision.camera import Camera, CameraGroup
 from ..vision.synth import (
     MARKER_RADIUS_MM,
     SynthTake,
-    _check_out_dir,
-    _staging_dir,
+    check_out_dir,
     make_rig,
     motion_pose,
     place_in_view,
+    staging_dir,
 )
 from . import keying as K
 from . import rig as R
@@ -319,7 +319,7 @@ def glove_parts(subject: Subject) -> list[dict]:
 
 
 def _set_colour(mat: bpy.types.Material, srgb: Sequence[float]) -> None:
-    lin = R._srgb_to_linear(np.asarray(srgb, dtype=float))
+    lin = R.srgb_to_linear(np.asarray(srgb, dtype=float))
     mat.diffuse_color = (*lin, 1.0)  # what Workbench's MATERIAL colour shows
     nt = getattr(mat, "node_tree", None)
     bsdf = nt.nodes.get("Principled BSDF") if nt is not None else None
@@ -368,9 +368,9 @@ def build_glove(
     mesh.from_pydata(np.concatenate(verts).tolist(), [], faces)
     mesh.polygons.foreach_set("material_index", mat_index)
     mesh.polygons.foreach_set("use_smooth", smooth)
-    mats = [R._material("handcapture render glove", _GLOVE_SRGB)]
+    mats = [R.material("handcapture render glove", _GLOVE_SRGB)]
     for name, rgb in zip(POINT_NAMES, marker_srgb(glove)):
-        mats.append(R._material(f"handcapture render marker {name}", rgb))
+        mats.append(R.material(f"handcapture render marker {name}", rgb))
     for m in mats:
         mesh.materials.append(m)
     mesh.update()
@@ -392,7 +392,7 @@ def _world(scene: bpy.types.Scene) -> bpy.types.World:
 
 
 def _set_background(scene: bpy.types.Scene, srgb: Sequence[float]) -> None:
-    lin = tuple(R._srgb_to_linear(np.asarray(srgb, dtype=float)))
+    lin = tuple(R.srgb_to_linear(np.asarray(srgb, dtype=float)))
     w = _world(scene)
     w.color = lin  # Workbench's world colour
     nt = getattr(w, "node_tree", None)
@@ -618,7 +618,7 @@ def render_take(
     subject = subject or subject_from_size()
     table = table or C.default_table()
     out = Path(out_dir)
-    _check_out_dir(out, force)
+    check_out_dir(out, force)
 
     neutral = motion_pose(motion, frames, fps, subject, table, seed)
     pose = place_in_view(neutral, subject, fps, seed, facing=facing)
@@ -654,7 +654,7 @@ def render_take(
     order = [POINT_NAMES.index(p["name"]) for p in markers]
     fmt = "JPEG" if ext == "jpg" else "PNG"
     t_views = t_ids = 0.0
-    with _staging_dir(out) as tmp, tempfile.TemporaryDirectory(prefix="hc-render-") as work:
+    with staging_dir(out) as tmp, tempfile.TemporaryDirectory(prefix="hc-render-") as work:
         for c in group:
             (tmp / c.name).mkdir()
         id_path = Path(work) / "id.png"

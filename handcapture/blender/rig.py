@@ -558,7 +558,7 @@ def _stage_constraints(
 # Display: a skinned capsule hand (the white glove) with coloured markers
 
 
-def _srgb_to_linear(c: np.ndarray) -> np.ndarray:
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     c = np.asarray(c, dtype=float)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
 
@@ -637,9 +637,9 @@ def _sphere(radius: float, n: int = 8, m: int = 6) -> tuple[np.ndarray, list[tup
     return np.array(verts), faces
 
 
-def _material(name: str, srgb: Sequence[float]) -> bpy.types.Material:
+def material(name: str, srgb: Sequence[float]) -> bpy.types.Material:
     mat = bpy.data.materials.new(name)
-    lin = _srgb_to_linear(np.asarray(srgb, dtype=float))
+    lin = srgb_to_linear(np.asarray(srgb, dtype=float))
     mat.diffuse_color = (*lin, 1.0)  # the viewport's solid "Material" colour
     nt = getattr(mat, "node_tree", None)
     if nt is None and hasattr(mat, "use_nodes"):
@@ -692,9 +692,9 @@ def _stage_display(
     allv = np.concatenate(verts)
     mesh.from_pydata(allv.tolist(), [], faces)
     mesh.polygons.foreach_set("material_index", mat_index)
-    mesh.materials.append(_material(f"handcapture glove{side}", rig_def.glove_rgb))
+    mesh.materials.append(material(f"handcapture glove{side}", rig_def.glove_rgb))
     for n in names:
-        mesh.materials.append(_material(f"handcapture marker {n}{side}", colours.get(n, (1, 1, 1))))
+        mesh.materials.append(material(f"handcapture marker {n}{side}", colours.get(n, (1, 1, 1))))
     mesh.update()
     mo = bpy.data.objects.new(rig_def.mesh_name + side, mesh)
     collection.objects.link(mo)

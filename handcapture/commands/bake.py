@@ -50,7 +50,7 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
-def _subject(args, take):
+def subject_for_take(args, take):
     """--subject FILE (and --side), else the track's own subject summary."""
 
     from ..errors import InputError
@@ -108,7 +108,7 @@ def run(args) -> int:
         targets.append((p, fmt))
 
     take = read_track(args.track)
-    subject = _subject(args, take)
+    subject = subject_for_take(args, take)
     ratio = getattr(args, "dip_ratio", None)
     if ratio is not None and not (0 <= ratio <= 1.5):
         raise InputError(f"--dip-ratio must be between 0 and 1.5, got {ratio}")
@@ -126,7 +126,9 @@ def run(args) -> int:
         tmp = stack.enter_context(atomic_path(out, suffix=".blend"))
         S.write_blend(tmp)
     if any(fmt == "glb" for _p, fmt in targets):
-        _exit_cleanly_after_gltf()
+        from ..blender.session import exit_cleanly_after_gltf
+
+        exit_cleanly_after_gltf()
     n = len(take.frames)
     bad = sum(s != "ok" for s in take.status)
     extra = f"; exported {', '.join(str(p) for p, _ in targets)}" if targets else ""
@@ -136,9 +138,3 @@ def run(args) -> int:
         file=sys.stderr,
     )
     return 0
-
-
-def _exit_cleanly_after_gltf() -> None:
-    from ..blender.session import exit_cleanly_after_gltf
-
-    exit_cleanly_after_gltf()

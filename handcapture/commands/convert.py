@@ -322,9 +322,10 @@ def _bake_step(exports):
     from ..blender import export as X
     from ..blender import keying as K
     from ..blender import scene as S
+    from ..blender.session import exit_cleanly_after_gltf
     from ..io.atomic import atomic_path
     from ..io.files import read_track
-    from .bake import _exit_cleanly_after_gltf, _subject
+    from .bake import subject_for_take
 
     targets = [X.check_export_path(e) for e in exports]  # unknown suffix, unwritable -> InputError
 
@@ -337,7 +338,7 @@ def _bake_step(exports):
         t = {}
         t0 = time.perf_counter()
         take = read_track(track_file)
-        subject = _subject(argparse_ns(args, track), take)
+        subject = subject_for_take(argparse_ns(args, track), take)
         S.reset_scene()  # the .blend holds this take only: rig (+ display) + action
         t["read"] = time.perf_counter() - t0
         t0 = time.perf_counter()
@@ -355,7 +356,7 @@ def _bake_step(exports):
         S.write_blend(tmp)
         t["save_blend"] = time.perf_counter() - t0
         if any(fmt == "glb" for _p, fmt in targets):
-            _exit_cleanly_after_gltf()  # bpy 4.2 as a module faults at exit after a glTF export
+            exit_cleanly_after_gltf()  # bpy 4.2 as a module faults at exit after a glTF export
         return t
 
     return bake

@@ -21,7 +21,7 @@ Reduced parameters (20; the constraints are built in, not penalised):
 Box bounds come from the table's effective ranges (`pip_range`, `thumb_w1_range`).  Each step
 holds the parameters on a bound that the step would push out, and moves the MP flexions of a
 constraint-3 pair on its limit as one variable (exact elimination); a projection after the step
-(`constraints._project_c3`, the table's own) keeps the rest exact.  Radians inside, degrees out.
+(`constraints.project_c3`, the table's own) keeps the rest exact.  Radians inside, degrees out.
 
 Starts (analytic where the paper is): the wrist, middle tip and little MP goals fix the palm
 (Postulates 2-4, Figure 7: finger III is planar, so its plane and the little MP's distance from it
@@ -533,7 +533,7 @@ class _Model:
             bad |= (dd < lo) | (dd > hi)
         if np.any(bad):
             # the constraint table's own projection (constraints.project uses the same routine)
-            mp[bad] = C._project_c3(mp[bad], self.table, self.c3_lo, self.c3_hi)
+            mp[bad] = C.project_c3(mp[bad], self.table, self.c3_lo, self.c3_hi)
             xv[:, _F_MP] = mp * _RAD
         return xv
 
@@ -1085,7 +1085,7 @@ def _clip1(model: _Model, xv: np.ndarray) -> np.ndarray:
     dd = mp[model.c3_a] - mp[model.c3_b]
     if ((dd < model.c3_dlo) | (dd > model.c3_dhi)).any():
         # the constraint table's own projection (constraints.project uses the same routine)
-        mp = C._project_c3(mp[None], model.table, model.c3_lo, model.c3_hi)[0]
+        mp = C.project_c3(mp[None], model.table, model.c3_lo, model.c3_hi)[0]
         xv[_F_MP] = mp * _RAD
     return xv
 

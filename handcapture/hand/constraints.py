@@ -226,7 +226,7 @@ def report(
     return sorted(rows, key=lambda r: (r["frame"], CHECKS.index(r["constraint"])))
 
 
-def _project_c3(mpx: np.ndarray, t: ConstraintTable, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+def project_c3(mpx: np.ndarray, t: ConstraintTable, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Constraint 3 on (F, 4) MP flexions (index, middle, ring, little), inside [lo, hi] (4,).
 
     A few symmetric pair corrections bring the pose close to the nearest feasible one; a final
@@ -292,7 +292,7 @@ def project(
         a[:, _ch(f"{f}.DIP"), 0] = t.dip_ratio * p
     # constraint 3
     mpi = [_ch(f"{f}.MP") for f in FINGERS]
-    a[:, mpi, 0] = _project_c3(a[:, mpi, 0], t, t.lo[mpi, 0], t.hi[mpi, 0])
+    a[:, mpi, 0] = project_c3(a[:, mpi, 0], t, t.lo[mpi, 0], t.hi[mpi, 0])
     # constraint 5
     for f in t.c5_fingers:
         i = _ch(f"{f}.MP")

@@ -919,7 +919,7 @@ class SynthTake:
         )
 
 
-def _check_out_dir(out_dir: Path, force: bool) -> None:
+def check_out_dir(out_dir: Path, force: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a folder", path=str(out_dir))
     if out_dir.is_dir() and any(out_dir.iterdir()) and not force:
@@ -932,7 +932,7 @@ def _check_out_dir(out_dir: Path, force: bool) -> None:
 
 
 @contextlib.contextmanager
-def _staging_dir(out_dir: Path):
+def staging_dir(out_dir: Path):
     """A sibling temporary folder that replaces `out_dir` on success (whole folder, atomically
     renamed); on failure or cancel it is removed and `out_dir` is left as it was."""
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent or "."))
@@ -1002,7 +1002,7 @@ def render_take(
     table = table or C.default_table()
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
-        _check_out_dir(out, force)
+        check_out_dir(out, force)
     neutral = motion_pose(motion, frames, fps, subject, table, seed)
     pose = place_in_view(neutral, subject, fps, seed, facing=facing)
     group = make_rig(cameras, size, seed)
@@ -1036,7 +1036,7 @@ def render_take(
     take = SynthTake(group, subject, pose, ren.kin, fps, ren.visible, ren.pixels, images, meta)
     n = len(pose)
     params = [cv2.IMWRITE_PNG_COMPRESSION, 1] if ext == "png" else [cv2.IMWRITE_JPEG_QUALITY, 95]
-    stage = _staging_dir(out) if out is not None else contextlib.nullcontext(None)
+    stage = staging_dir(out) if out is not None else contextlib.nullcontext(None)
     with stage as tmp:
         if tmp is not None:
             for cam in group.cameras:
