@@ -53,7 +53,7 @@ def _is_image(p: Path) -> bool:
     return p.suffix.lower() in IMAGE_EXTS and not p.name.startswith(".")
 
 
-def _decode(path: Path, camera: str, frame: int) -> np.ndarray:
+def _decode(path: Path | str, camera: str, frame: int) -> np.ndarray:
     """Decode one image file as 8-bit BGR; unreadable or truncated -> InputError."""
     try:
         buf = np.fromfile(str(path), dtype=np.uint8)
@@ -102,7 +102,8 @@ class _Reader(abc.ABC):
 
 class _ImageFiles(_Reader):
     def __init__(self, files: dict[int, Path], path: Path, label: str, kind: str):
-        self.files = dict(sorted(files.items()))
+        # plain strings: a Path object per frame is ~1 KB more per stereo frame on long takes
+        self.files = {n: str(f) for n, f in sorted(files.items())}
         self.path = path
         self.label = label
         self.kind = kind
