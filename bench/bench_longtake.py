@@ -170,9 +170,10 @@ def report(rows: list[tuple[int, str, dict]], seconds: float) -> str:
     lines += [
         "",
         "What the streaming path still holds per frame is the frame list of the sources "
-        "(`vision/sources.py`: a `pathlib.Path` per image file and the pairing's sets of frame "
-        "numbers, about 1.1 KB per stereo frame, 23 MB of the growth at 20,000 frames, measured "
-        "with tracemalloc); the tracking itself keeps at most a few chunks.  The spool (about "
+        "(`vision/sources.py`: a file name per image and the pairing's sets of frame numbers; "
+        "with `pathlib.Path` objects instead of strings this was about 1.1 KB per stereo frame, "
+        "23 MB at 20,000 frames, measured with tracemalloc); the tracking itself keeps at most a "
+        "few chunks.  The spool (about "
         "1.5 KB per frame on disk) is removed at the end, or kept as the resume cache with "
         "`--resume` until the run succeeds.",
     ]

@@ -2,6 +2,7 @@
 
     ./dev bench                # all of them
     ./dev bench fit track      # only bench_fit.py and bench_track.py
+    ./dev bench --collect      # only gather the existing sections into docs/benchmarks.md
 
 Each bench/bench_<name>.py is a script that measures, prints a Markdown section and writes it to
 docs/bench/<name>.md.  Timings are machine-dependent: the machine is recorded in the header.
@@ -33,12 +34,17 @@ def machine() -> str:
 
 
 def main(argv: list[str]) -> int:
-    names = argv or [n for n in ORDER if (ROOT / "bench" / f"bench_{n}.py").exists()]
-    names += [
-        p.stem[6:]
-        for p in sorted((ROOT / "bench").glob("bench_*.py"))
-        if p.stem[6:] not in names and not argv
-    ]
+    collect = "--collect" in argv
+    argv = [a for a in argv if a != "--collect"]
+    names = (
+        [] if collect else argv or [n for n in ORDER if (ROOT / "bench" / f"bench_{n}.py").exists()]
+    )
+    if not collect and not argv:
+        names += [
+            p.stem[6:]
+            for p in sorted((ROOT / "bench").glob("bench_*.py"))
+            if p.stem[6:] not in names
+        ]
     failed = []
     for n in names:
         script = ROOT / "bench" / f"bench_{n}.py"
