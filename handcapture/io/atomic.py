@@ -113,5 +113,24 @@ def read_json(path: str | os.PathLike, *, allow_nonfinite: bool = False) -> Any:
         raise InputError(str(e), path=str(p)) from None
 
 
+def read_toml(path: str | os.PathLike, what: str = "TOML file") -> dict:
+    """Parse a TOML file; errors are one-line InputErrors naming the file (`what` says what kind)."""
+    import tomllib
+
+    p = str(path)
+    try:
+        return tomllib.loads(Path(path).read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("no such file", path=p) from None
+    except IsADirectoryError:
+        raise InputError(f"is a folder, expected a {what}", path=p) from None
+    except UnicodeDecodeError:
+        raise InputError("not UTF-8 text", path=p) from None
+    except OSError as e:
+        raise InputError(f"cannot read ({e.strerror})", path=p) from None
+    except tomllib.TOMLDecodeError as e:
+        raise InputError(f"not valid TOML ({e})", path=p) from None
+
+
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not a finite number")

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -26,7 +25,7 @@ from ..hand.model import (
     Subject,
     subject_from_size,
 )
-from .atomic import read_json, write_json, write_text
+from .atomic import read_json, read_toml, write_json, write_text
 
 POINTS_FORMAT = "handcapture.points/1"
 TRACK_FORMAT = "handcapture.track/1"
@@ -355,14 +354,7 @@ def _numvec(
 def read_subject(path: str | Path) -> Subject:
     """Read a subject TOML (docs/formats.md).  Only [hand] side/length_mm/breadth_mm are required."""
     p = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("no such file", path=p) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read ({e})", path=p) from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML ({e})", path=p) from None
+    data = read_toml(path, "subject TOML")
     unknown = set(data) - {"hand", "fingers", "markers", "format"}
     if unknown:
         raise InputError(f"unknown section {sorted(unknown)[0]!r}", path=p)

@@ -24,7 +24,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import tomllib
 from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,7 +33,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..hand.model import rotvec_from_matrix, rotvec_matrix
-from ..io.atomic import atomic_path, write_text
+from ..io.atomic import atomic_path, read_toml, write_text
 
 DIST_SIZES = (4, 5, 8, 12, 14)
 
@@ -462,18 +461,7 @@ class CameraGroup:
     def load(cls, path: str | Path) -> CameraGroup:
         """Read an anipose camera-group TOML (also FreeMoCap's and Pose2Sim's)."""
         p = str(path)
-        try:
-            data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError("no such file", path=p) from None
-        except IsADirectoryError:
-            raise InputError("is a folder, expected a calibration TOML", path=p) from None
-        except UnicodeDecodeError:
-            raise InputError("not UTF-8 text", path=p) from None
-        except tomllib.TOMLDecodeError as e:
-            raise InputError(f"not valid TOML ({e})", path=p) from None
-        except OSError as e:
-            raise InputError(f"cannot read ({e.strerror})", path=p) from None
+        data = read_toml(path, "calibration TOML")
         cams = []
         for key, tab in data.items():
             if key == "metadata" or not isinstance(tab, dict):

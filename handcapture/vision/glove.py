@@ -63,6 +63,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..hand.model import POINT_NAMES
+from ..io.atomic import read_toml
 
 GLOVE_FORMAT = "handcapture.glove/1"
 #: The hue half-widths a glove file may hold, degrees (`read_glove` rejects others; calibration
@@ -448,18 +449,7 @@ def glove_from_dict(data: Mapping[str, Any], path: str = "glove") -> Glove:
 def read_glove(path: str | Path) -> Glove:
     """Read a glove TOML file (module docstring); bad keys or values -> InputError naming the key."""
     p = str(path)
-    try:
-        data = tomllib.loads(Path(path).read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise InputError("no such file", path=p) from None
-    except IsADirectoryError:
-        raise InputError("is a folder, expected a glove TOML file", path=p) from None
-    except UnicodeDecodeError:
-        raise InputError("not UTF-8 text", path=p) from None
-    except OSError as e:
-        raise InputError(f"cannot read ({e.strerror})", path=p) from None
-    except tomllib.TOMLDecodeError as e:
-        raise InputError(f"not valid TOML ({e})", path=p) from None
+    data = read_toml(path, "glove TOML file")
     return glove_from_dict(data, p)
 
 
