@@ -27,6 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from machine import cpu_model  # noqa: E402  (bench/machine.py)
 
 from handcapture.fit import leekunii  # noqa: E402
 from handcapture.fit.common import er, fit_take  # noqa: E402
@@ -42,13 +43,7 @@ SEED = 1995
 
 
 def cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
+    return cpu_model()
 
 
 def place(pose: Pose, rng: np.random.Generator) -> Pose:

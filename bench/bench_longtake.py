@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -32,6 +31,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from machine import cpu_model  # noqa: E402  (bench/machine.py)
 
 from handcapture.vision.synth import render_take  # noqa: E402
 
@@ -177,14 +177,7 @@ def report(rows: list[tuple[int, str, dict]], seconds: float) -> str:
         "1.5 KB per frame on disk) is removed at the end, or kept as the resume cache with "
         "`--resume` until the run succeeds.",
     ]
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     lines += [
         "",

@@ -18,7 +18,6 @@ stream, and PNG for the decode floor), tracks them with `run_track` and compares
 from __future__ import annotations
 
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -28,6 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from machine import cpu_model  # noqa: E402  (bench/machine.py)
 
 from handcapture.fit.metrics import angle_errors  # noqa: E402
 from handcapture.hand.model import ANGLE_NAMES, FINGERS, Pose  # noqa: E402
@@ -142,14 +142,7 @@ def _f(x: float, nd: int = 2) -> str:
 
 
 def report(rows: list[dict], speed: list, quick: bool) -> str:
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
     out = [
         "# Track: synthetic stereo takes end to end",

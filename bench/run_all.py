@@ -17,19 +17,14 @@ import sys
 import time
 from pathlib import Path
 
+from machine import cpu_model  # bench/machine.py (this script's folder is on sys.path)
+
 ROOT = Path(__file__).resolve().parents[1]
 ORDER = ["fit", "leekunii", "stb", "calib", "track", "pipeline", "keying", "longtake"]
 
 
 def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     return f"{os.cpu_count()} cores, {cpu}, Python {platform.python_version()}"
 
 
